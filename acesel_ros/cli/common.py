@@ -1,0 +1,51 @@
+"""What every command shares: exit codes (SPEC §3), one-line errors, atomic text output."""
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from ..core.errors import InputError
+
+
+def run_main(prog: str, fn, argv=None) -> int:
+    """Run fn(argv) -> int; InputError -> exit 2, anything else -> exit 1, one line each."""
+    try:
+        return int(fn(argv) or 0)
+    except InputError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - last resort: one line, status 1
+        if os.environ.get("ACESEL_DEBUG"):
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        print(f"{prog}: internal error: {type(e).__name__}: {msg} (set ACESEL_DEBUG=1 for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+def write_text_atomic(path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def add_common(parser) -> None:
+    parser.add_argument("--encoder", default=None, metavar="PATH",
+                        help="encoder weights (.safetensors, or ACE's .pt); default: the shipped one")
+    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")

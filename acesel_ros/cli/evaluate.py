@@ -1,0 +1,92 @@
+"""acesel-evaluate: localize an ACE-layout folder and score against its poses/."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core.geometry import pose_error
+from .common import add_common, run_main, write_text_atomic
+from .localize import COLUMNS, localize_frames, poses_csv
+
+THRESHOLDS = [(0.05, 5.0), (0.10, 10.0), (0.50, 5.0), (5.0, 10.0)]  # (metres, degrees)
+
+
+def score(rows: list[dict], gts: list[np.ndarray]) -> tuple[list[tuple[float, float]], dict]:
+    """Per-frame (rot deg, trans m) errors (inf when not localized) and the summary table."""
+    errs = [pose_error(r["pose"], g) if r["ok"] else (np.inf, np.inf) for r, g in zip(rows, gts)]
+    rot = np.array([e[0] for e in errs])
+    tr = np.array([e[1] for e in errs])
+    n = max(1, len(errs))
+    summary = {"frames": len(errs), "localized": int(sum(r["ok"] for r in rows)),
+               "median_rot_deg": float(np.median(rot)) if errs else float("nan"),
+               "median_trans_cm": float(np.median(tr) * 100) if errs else float("nan")}
+    for m, d in THRESHOLDS:
+        summary[f"within_{int(m * 100)}cm_{int(d)}deg_pct"] = 100.0 * float(np.sum((tr < m) & (rot < d))) / n
+    return errs, summary
+
+
+def table(summary: dict) -> str:
+    lines = ["| metric | value |", "| --- | --- |",
+             f"| frames localized | {summary['localized']}/{summary['frames']} |",
+             f"| median rotation error | {summary['median_rot_deg']:.2f} deg |",
+             f"| median translation error | {summary['median_trans_cm']:.1f} cm |"]
+    for m, d in THRESHOLDS:
+        lines.append(f"| within {m * 100:g} cm / {d:g} deg | "
+                     f"{summary[f'within_{int(m * 100)}cm_{int(d)}deg_pct']:.1f} % |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="acesel-evaluate", description=__doc__)
+    p.add_argument("folder", help="ACE-layout folder with poses/ (or SCENE: its test/ split)")
+    p.add_argument("--map", required=True, metavar="MAP")
+    p.add_argument("--output", default=None, metavar="CSV",
+                   help="per-frame CSV (default: MAP stem + _eval.csv beside the map); "
+                        "a trajectory PNG is written beside it")
+    p.add_argument("--min-inliers", type=int, default=None)
+    add_common(p)
+    return p
+
+
+def evaluate(loc, frames, progress=True):
+    rows = localize_frames(loc, frames, progress)
+    errs, summary = score(rows, [f.pose for f in frames])
+    return rows, errs, summary
+
+
+def _main(argv) -> int:
+    from ..core import plots
+    from ..core.localizer import Localizer
+    from ..data.ace_layout import read_ace_folder
+
+    args = build_parser().parse_args(argv)
+    loc = Localizer(args.map, encoder_path=args.encoder, device=args.device, min_inliers=args.min_inliers)
+    frames = read_ace_folder(args.folder, split="test", require_poses=True)
+    rows, errs, summary = evaluate(loc, frames, not args.quiet)
+    out = Path(args.output) if args.output else Path(args.map).with_name(Path(args.map).stem + "_eval.csv")
+    lines = poses_csv(rows).splitlines()
+    lines[0] += ",rot_err_deg,trans_err_cm"
+    for i, (r, t) in enumerate(errs, start=1):
+        lines[i] += "," + ("" if not np.isfinite(r) else f"{r:.3f},{t * 100:.2f}")
+        if not np.isfinite(r):
+            lines[i] += ","
+    write_text_atomic(out, "\n".join(lines) + "\n")
+    gt = np.stack([f.pose[:3, 3] for f in frames])
+    est = np.stack([r["pose"][:3, 3] if r["ok"] else np.full(3, np.nan) for r in rows])
+    ok = np.array([r["ok"] for r in rows])
+    png = out.with_suffix(".png")
+    plots.trajectory(gt, est, ok, png, title=f"{Path(args.folder).name}: ground truth vs estimate")
+    print(table(summary))
+    print(f"per-frame CSV: {out}; trajectory: {png}")
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_main("acesel-evaluate", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""acesel-map: train a map from an image folder (ACE layout), a COLMAP model or a bag."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..core.config import PRESETS, STRATEGIES, preset
+from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
+from .common import add_common, run_main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="acesel-map", description=__doc__)
+    p.add_argument("input", help="ACE-layout SCENE or folder, COLMAP model folder, or bag")
+    p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
+    p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
+    p.add_argument("--preset", choices=list(PRESETS), default="cpu")
+    p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")
+    p.add_argument("--plots", default=None, metavar="DIR",
+                   help="write training-curve and sampling-overlay PNGs here (default: beside MAP)")
+    add_common(p)
+    add_bag_arguments(p)
+    return p
+
+
+def _main(argv) -> int:
+    from ..core.trainer import train_map
+    from ..data.inputs import frames_from_path
+
+    args = build_parser().parse_args(argv)
+    cfg = preset(args.preset, heads=args.heads, seed=args.seed, device=args.device,
+                 use_depth=not args.no_depth, sampling={"strategy": args.sampling})
+    if is_bag(args.input):
+        from ..data.rosbag import read_bag_frames
+
+        frames, bag_summary = read_bag_frames(bag_source_from_args(args.input, args))
+        print(f"bag: {json.dumps(bag_summary)}")
+    else:
+        if bag_flags_given(args):
+            from ..core.errors import InputError
+
+            raise InputError(f"{args.input}: bag options given, but this is not a bag")
+        frames = frames_from_path(args.input, "train")
+    out = Path(args.output)
+    plots = Path(args.plots) if args.plots else out.parent / (out.stem + "_plots")
+    s = train_map(frames, out, cfg, progress=not args.quiet, encoder_path=args.encoder, plots_dir=plots)
+    t = s["time_s"]
+    print(f"map: {out} ({s['map_bytes'] / 1e6:.1f} MB) from {s['frames']} frames"
+          f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
+          f"{len(s['heads'])} head(s), buffer {s['buffer']}; time {t['total']:.0f} s "
+          f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}); "
+          f"plots in {plots}")
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_main("acesel-map", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

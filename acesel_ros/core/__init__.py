@@ -1,0 +1,1 @@
+"""Pure numpy/torch/OpenCV engine: no rclpy here (enforced by test)."""

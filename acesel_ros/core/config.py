@@ -1,0 +1,93 @@
+"""Mapping configuration as small dataclasses, and the presets, all in one place.
+
+`paper` is ACE's published setting (SPEC §6). `cpu` (the default) is sized by measurement
+to map a ~150-image scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md).
+`test` is a tiny setting for the test suite only.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+from .errors import InputError
+
+STRATEGIES = ("random", "attention", "edge", "attention_edge")
+
+
+@dataclass
+class SamplingConfig:
+    strategy: str = "attention_edge"
+    sigma: float = 0.3  # keep the top sigma of feature cells by attention score
+    gamma_px: float = 7.0  # widen the attention ∩ edge mask by this radius (pixels)
+    canny_low: float = 50.0
+    canny_high: float = 150.0
+
+
+@dataclass
+class LossConfig:
+    tau_max: float = 50.0  # soft clamp tau(t) = sqrt(1 - t^2) * tau_max + tau_min (px)
+    tau_min: float = 1.0
+    hard_clamp_px: float = 1000.0
+    depth_min: float = 0.1
+    depth_max: float = 1000.0
+    invalid_depth: float = 10.0  # invalid predictions are pulled to this depth on the ray
+    depth_weight: float = 10.0  # weight of the 3-D loss (metres) where depth is known
+
+
+@dataclass
+class MappingConfig:
+    image_height: int = 480
+    buffer_size: int = 8_000_000
+    samples_per_image: int = 1024
+    batch_size: int = 5120
+    epochs: float = 16.0
+    max_iterations: int = 0  # 0 = as many as epochs * buffer / batch
+    lr_min: float = 5e-4
+    lr_max: float = 5e-3
+    aug_scale: tuple[float, float] = (2 / 3, 3 / 2)
+    aug_rotation_deg: float = 15.0
+    head_width: int = 512
+    head_blocks: int = 1
+    use_depth: bool = True  # add the 3-D loss when the input carries depth
+    attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
+    attention_images: int = 2  # whole feature maps per warm-up step
+    attention_entropy: float = 0.05
+    heads: int = 1
+    seed: int = 0
+    device: str = "auto"
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS = {
+    "paper": {},
+    "cpu": dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
+                epochs=6.0, max_iterations=500, head_width=256, attention_iterations=100),
+    "test": dict(image_height=120, buffer_size=40_000, samples_per_image=512, batch_size=2048,
+                 epochs=4.0, max_iterations=250, head_width=128, attention_iterations=30,
+                 attention_images=2),
+}
+
+
+def preset(name: str = "cpu", **overrides) -> MappingConfig:
+    """A preset with overrides; `sampling=`/`loss=` take dicts or dataclasses."""
+    if name not in PRESETS:
+        raise InputError(f"--preset: unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    values = {**PRESETS[name], **overrides}
+    cfg = MappingConfig()
+    known = {f.name for f in fields(MappingConfig)}
+    for key in values:
+        if key not in known:
+            raise InputError(f"config: unknown field {key!r}")
+    for sub, cls in (("sampling", SamplingConfig), ("loss", LossConfig)):
+        if isinstance(values.get(sub), dict):
+            values[sub] = replace(getattr(cfg, sub), **values[sub])
+    cfg = replace(cfg, **values)
+    if cfg.sampling.strategy not in STRATEGIES:
+        raise InputError(f"--sampling: unknown strategy {cfg.sampling.strategy!r} "
+                         f"(choose from {', '.join(STRATEGIES)})")
+    if cfg.heads < 1:
+        raise InputError(f"--heads: must be at least 1, got {cfg.heads}")
+    return cfg

@@ -1,0 +1,101 @@
+"""Image + K -> camera-to-world pose + confidence, from a map file.
+
+The localizer resizes the image to the map's model height (K scaled), encodes it, lets
+every head of the map predict a scene coordinate per feature cell, solves RANSAC PnP per
+head and keeps the pose with the most inliers.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import torch
+
+from . import mapfile
+from .encoder import feature_centres, load_encoder, normalise_grey, resolve_device
+from .errors import InputError, MapFormatError
+from .frames import resize_to_height, to_grey
+from .geometry import valid_intrinsics
+from .head import RegressionHead
+from .solver import SolverConfig, solve_pose
+
+
+@dataclass
+class LocalizationResult:
+    ok: bool
+    pose: Optional[np.ndarray]  # 4x4 camera-to-world
+    inliers: int
+    covariance: Optional[np.ndarray]  # 6x6 (x, y, z, rot_x, rot_y, rot_z), map frame
+    time_ms: float
+    timings: dict = field(default_factory=dict)
+    head: int = -1
+
+
+def _heads_from_tensors(tensors: dict, meta: dict, path) -> list[RegressionHead]:
+    heads = []
+    for j in range(int(meta.get("num_heads", 0))):
+        prefix = f"head{j}."
+        state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        head = RegressionHead(width=int(meta["head_width"]), blocks=int(meta["head_blocks"]))
+        try:
+            head.load_state_dict({k: v.float() for k, v in state.items()}, strict=True)
+        except RuntimeError as e:
+            raise MapFormatError(f"{path}: head {j} does not match its metadata "
+                                 f"({str(e).splitlines()[0]})") from None
+        heads.append(head.eval().requires_grad_(False))
+    if not heads:
+        raise MapFormatError(f"{path}: map holds no regression head")
+    return heads
+
+
+class Localizer:
+    def __init__(self, map_path, encoder_path=None, device: str = "auto",
+                 min_inliers: Optional[int] = None, image_height: Optional[int] = None,
+                 solver: Optional[SolverConfig] = None):
+        self.device = resolve_device(device)
+        self.encoder, self.encoder_sha = load_encoder(encoder_path, self.device)
+        tensors, meta = mapfile.load_map(map_path, encoder_sha256=self.encoder_sha)
+        if meta.get("format") != "acesel-map":
+            raise MapFormatError(f"{map_path}: not an acesel map (format {meta.get('format')!r})")
+        self.meta = meta
+        self.heads = [h.to(self.device) for h in _heads_from_tensors(tensors, meta, map_path)]
+        self.image_height = int(image_height or meta["image_height"])
+        self.solver = solver or SolverConfig()
+        if min_inliers is not None:
+            self.solver.min_inliers = int(min_inliers)
+
+    @torch.no_grad()
+    def predict(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], dict]:
+        """Encode + regress: (pixel centres M x 2, per head M x 3 coordinates, timings ms)."""
+        t0 = time.perf_counter()
+        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
+        feats = self.encoder(x)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize()
+        t1 = time.perf_counter()
+        coords = [h.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64) for h in self.heads]
+        t2 = time.perf_counter()
+        hf, wf = feats.shape[-2:]
+        pix = feature_centres(hf, wf).reshape(-1, 2).numpy().astype(np.float64)
+        return pix, coords, {"encoder_ms": 1e3 * (t1 - t0), "head_ms": 1e3 * (t2 - t1)}
+
+    def localize(self, image: np.ndarray, K: np.ndarray) -> LocalizationResult:
+        t0 = time.perf_counter()
+        if image is None or image.size == 0 or image.ndim not in (2, 3):
+            raise InputError("image: empty or not a 2-D grey / 3-channel image")
+        if not valid_intrinsics(K):
+            raise InputError(f"K: invalid intrinsics {np.asarray(K).ravel().tolist()}")
+        grey, Ks = resize_to_height(to_grey(image), K, self.image_height)
+        pix, coords, timings = self.predict(grey)
+        t1 = time.perf_counter()
+        best, best_j = None, -1
+        for j, xyz in enumerate(coords):
+            res = solve_pose(pix, xyz, Ks, self.solver)
+            if best is None or res.inliers > best.inliers:
+                best, best_j = res, j
+        timings["ransac_ms"] = 1e3 * (time.perf_counter() - t1)
+        total = 1e3 * (time.perf_counter() - t0)
+        return LocalizationResult(bool(best.ok), best.pose if best.ok else None, int(best.inliers),
+                                  best.covariance if best.ok else None, total, timings, best_j)

@@ -1,0 +1,97 @@
+"""PNG plots people look at: training curves, sampled-feature overlays, trajectories.
+All written atomically (temp file + rename), with matplotlib's Agg backend."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    tmp.replace(path)
+
+
+def training_curves(head_curves: list, attention_curve: list, path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(1, 3 if attention_curve else 2, figsize=(13 if attention_curve else 9, 3.5))
+    for j, c in enumerate(head_curves):
+        c = np.array(c)
+        ax[0].plot(c[:, 0], c[:, 1], label=f"head {j}")
+        ax[1].plot(c[:, 0], 100 * c[:, 2], label=f"head {j}")
+    ax[0].set(title="head loss", xlabel="iteration", yscale="log")
+    ax[1].set(title="batch predictions within 10 px (%)", xlabel="iteration")
+    ax[0].legend()
+    if attention_curve:
+        ax[2].plot(attention_curve)
+        ax[2].set(title="attention warm-up: mean cell loss", xlabel="iteration", yscale="log")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def sampling_overlays(pf, encoder, attention, cfg, device, path) -> None:
+    """The paper's figure (a)-(d): cells each strategy would sample on one mapping image."""
+    import torch
+
+    from .attention import SpatialAttention
+    from .buffer import encode
+    from .encoder import feature_centres
+    from .sampling import candidate_cells
+
+    plt = _plt()
+    feats = encode(encoder, pf.grey, device)
+    c, hf, wf = feats.shape
+    att = attention if attention is not None else SpatialAttention().to(device).eval()
+    with torch.no_grad():
+        scores = att(feats[None])[0][0].cpu().numpy()
+    centres = feature_centres(hf, wf).numpy()
+    names = ["random", "attention", "edge", "attention_edge"]
+    fig, ax = plt.subplots(1, 4, figsize=(18, 4))
+    for a, (letter, name) in zip(ax, zip("abcd", names)):
+        mask = candidate_cells(name, pf.grey, scores, hf, wf, cfg.sampling)
+        if name == "random":  # ACE draws uniformly; show a random draw of the same size as (d)
+            k = max(1, int(candidate_cells("attention_edge", pf.grey, scores, hf, wf, cfg.sampling).sum()))
+            flat = np.zeros(mask.size, bool)
+            flat[np.random.default_rng(0).choice(mask.size, min(k, mask.size), replace=False)] = True
+            mask = flat.reshape(mask.shape)
+        a.imshow(pf.grey, cmap="gray")
+        pts = centres[mask]
+        a.scatter(pts[:, 0], pts[:, 1], s=4, c="lime")
+        a.set_title(f"({letter}) {name}: {mask.sum()} of {mask.size} cells"
+                    + (" (untrained attention)" if attention is None and "attention" in name else ""))
+        a.axis("off")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def trajectory(gt: np.ndarray, est: np.ndarray, ok: np.ndarray, path, title: str = "") -> None:
+    """Top view (x-y) and side view (x-z) of ground-truth against estimated camera positions."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    for a, (i, j, lab) in zip(ax, [(0, 1, "top (x-y)"), (0, 2, "side (x-z)")]):
+        a.plot(gt[:, i], gt[:, j], "-o", ms=3, color="black", label="ground truth")
+        if ok.any():
+            e = est[ok]
+            a.plot(e[:, i], e[:, j], "o", ms=3, color="tab:red", label="estimate")
+            for g, p in zip(gt[ok], e):
+                a.plot([g[i], p[i]], [g[j], p[j]], color="tab:red", lw=0.5)
+        a.set(title=lab, aspect="equal")
+        a.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)

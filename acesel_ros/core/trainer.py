@@ -1,0 +1,206 @@
+"""Mapping: frames with poses -> a map file (attention, heads, metadata).
+
+Steps: prepare frames at the model height; (attention strategies) a short joint warm-up
+of the spatial attention network with a throw-away head on whole feature maps (see
+docs/method.md); fill the buffer by the sampling strategy; train one head per region
+(`heads` > 1 clusters frames by camera position) with AdamW and a one-cycle schedule
+under the reprojection loss (+ 3-D loss where depth is known); write the map atomically.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .attention import SpatialAttention
+from .buffer import Buffer, encode, fill_buffer
+from .config import MappingConfig
+from .encoder import feature_centres, load_encoder, resolve_device
+from .errors import InputError
+from .frames import Frame
+from .head import RegressionHead
+from .loss import per_prediction_loss, reprojection_loss
+from .prepared import PreparedFrame, backproject, prepare, w2c_of
+
+FORMAT = "acesel-map"
+
+
+def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Plain k-means (k-means++ seeding): (centres k x 3, labels)."""
+    centres = [points[rng.integers(len(points))]]
+    for _ in range(1, k):
+        d = np.min([((points - c) ** 2).sum(1) for c in centres], axis=0)
+        centres.append(points[rng.choice(len(points), p=d / d.sum())] if d.sum() > 0 else points[0])
+    centres = np.array(centres)
+    for _ in range(iters):
+        labels = np.argmin(((points[:, None] - centres[None]) ** 2).sum(-1), 1)
+        new = np.array([points[labels == j].mean(0) if np.any(labels == j) else centres[j] for j in range(k)])
+        if np.allclose(new, centres):
+            break
+        centres = new
+    return centres, labels
+
+
+def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, device,
+                     rng: np.random.Generator, progress: bool = True) -> tuple[SpatialAttention, list]:
+    """Train the attention network jointly with a small throw-away head on whole maps.
+
+    Per cell the head's loss l_p is computed on the enhanced features; the head minimises
+    mean(l); the attention minimises sum_p a_p * l_p / mean(l) - lambda * H(a) (l detached),
+    whose optimum is a_p proportional to exp(-l_p / (lambda * mean l)): attention goes to
+    cells whose coordinates can be learned (textured, stable) and away from featureless ones.
+    """
+    from tqdm import tqdm
+
+    att = SpatialAttention().to(device)
+    centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
+    head = RegressionHead(width=128, blocks=0, centre=centre).to(device)
+    opt = torch.optim.AdamW([*att.parameters(), *head.parameters()], lr=1e-3)
+    pick = rng.permutation(len(frames))[: min(len(frames), 24)]
+    cache = {}
+    for i in pick:
+        pf = frames[i]
+        feats = encode(encoder, pf.grey, device)
+        c, hf, wf = feats.shape
+        pix = feature_centres(hf, wf).reshape(-1, 2).numpy()
+        gt, gtv = (backproject(pix, pf.depth, pf.K, pf.c2w) if pf.depth is not None
+                   else (np.zeros((len(pix), 3), np.float32), np.zeros(len(pix), bool)))
+        cache[i] = (feats, torch.from_numpy(pix).to(device), torch.from_numpy(gt).to(device),
+                    torch.from_numpy(gtv).to(device))
+    curve = []
+    n = cfg.attention_iterations
+    for it in tqdm(range(n), desc="attention", disable=not progress, leave=False):
+        total = 0.0
+        opt.zero_grad(set_to_none=True)
+        for i in rng.choice(pick, min(cfg.attention_images, len(pick)), replace=False):
+            feats, pix, gt, gtv = cache[int(i)]
+            pf = frames[int(i)]
+            scores, enhanced = att(feats[None])
+            c, hf, wf = feats.shape
+            pred = head(enhanced[0].reshape(c, -1).T)
+            m = len(pix)
+            K = torch.as_tensor(pf.K, dtype=torch.float32, device=device).expand(m, 3, 3)
+            w2c = torch.as_tensor(w2c_of(pf), dtype=torch.float32, device=device).expand(m, 3, 4)
+            per_cell = per_prediction_loss(pred, pix, K, w2c, it / max(1, n), cfg.loss, gt, gtv)[0]
+            a = (scores[0] / scores[0].sum()).reshape(-1)
+            lnorm = (per_cell / per_cell.mean().clamp(min=1e-6)).detach()
+            entropy = -(a * torch.log(a + 1e-12)).sum()
+            loss = per_cell.mean() + (a * lnorm).sum() - cfg.attention_entropy * entropy
+            loss.backward()
+            total += per_cell.mean().item()
+        opt.step()
+        curve.append(total / max(1, cfg.attention_images))
+    att.eval().requires_grad_(False)
+    return att, curve
+
+
+def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
+               device, rng: np.random.Generator, progress: bool = True, desc: str = "head"):
+    """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10))."""
+    from tqdm import tqdm
+
+    torch.manual_seed(int(rng.integers(1 << 31)))
+    head = RegressionHead(width=cfg.head_width, blocks=cfg.head_blocks, centre=centre).to(device)
+    n = len(buf)
+    bs = min(cfg.batch_size, n)
+    iters = max(1, int(cfg.epochs * n / bs))
+    if cfg.max_iterations:
+        iters = min(iters, cfg.max_iterations)
+    opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
+                                                div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
+    Ks = torch.as_tensor(np.stack([f.K for f in frames]), dtype=torch.float32, device=device)
+    w2cs = torch.as_tensor(np.stack([w2c_of(f) for f in frames]), dtype=torch.float32, device=device)
+    feats = buf.feats.to(device)
+    pix, fidx = buf.pix.to(device), buf.frame.to(device)
+    gt, gtv = buf.gt.to(device), buf.gt_valid.to(device)
+    use_gt = cfg.use_depth and bool(gtv.any())
+    curve = []
+    order = torch.randperm(n, device=device)
+    pos = 0
+    bar = tqdm(range(iters), desc=desc, disable=not progress, leave=False)
+    for it in bar:
+        if pos + bs > n:
+            order, pos = torch.randperm(n, device=device), 0
+        b = order[pos:pos + bs]
+        pos += bs
+        pred = head(feats[b].float())
+        loss, st = reprojection_loss(pred, pix[b], Ks[fidx[b]], w2cs[fidx[b]], it / iters, cfg.loss,
+                                     gt[b] if use_gt else None, gtv[b] if use_gt else None)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        if it % 10 == 0 or it == iters - 1:
+            curve.append((it, loss.item(), st["inlier10"]))
+            bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
+    head.eval().requires_grad_(False)
+    return head, curve
+
+
+def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool = True,
+              encoder_path=None, plots_dir=None) -> dict:
+    """Train a map from posed frames and write it to `output` (atomically). Returns a summary."""
+    from . import mapfile, plots
+
+    t0 = time.time()
+    if len(frames) < 2:
+        raise InputError(f"mapping needs at least 2 posed frames, got {len(frames)}")
+    device = resolve_device(config.device)
+    rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    encoder, enc_sha = load_encoder(encoder_path, device)
+    prepared = [prepare(f, config.image_height, config.use_depth) for f in frames]
+    has_depth = any(p.depth is not None for p in prepared)
+    att, att_curve = None, []
+    t_att = time.time()
+    if "attention" in config.sampling.strategy:
+        att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
+    t_buf = time.time()
+    buf = fill_buffer(prepared, encoder, att, config, device, rng, progress)
+    t_head = time.time()
+    positions = np.stack([p.c2w[:3, 3] for p in prepared])
+    k = min(config.heads, len(prepared))
+    if k > 1:
+        cluster_centres, labels = kmeans(positions, k, rng)
+    else:
+        cluster_centres, labels = positions.mean(0, keepdims=True), np.zeros(len(prepared), int)
+    tensors, heads_meta, curves = {}, [], []
+    for j in range(k):
+        frame_ids = np.nonzero(labels == j)[0]
+        keep = torch.from_numpy(np.isin(buf.frame.numpy(), frame_ids))
+        sub = buf.subset(keep)
+        if len(sub) == 0:
+            raise InputError(f"head {j}: no training features (all images featureless for "
+                             f"--sampling {config.sampling.strategy}?)")
+        centre = positions[frame_ids].mean(0)
+        head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
+                                 desc=f"head {j + 1}/{k}")
+        curves.append(curve)
+        for name, v in head.state_dict().items():
+            tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).cpu().contiguous()
+        heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
+                           "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
+    if att is not None:
+        for name, v in att.state_dict().items():
+            tensors[f"attention.{name}"] = v.float().cpu().contiguous()
+    summary = {
+        "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
+        "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
+                                        "buffer": round(t_head - t_buf, 1),
+                                        "heads": round(time.time() - t_head, 1),
+                                        "total": round(time.time() - t0, 1)}}
+    meta = {"format": FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
+            "image_height": config.image_height, "head_width": config.head_width,
+            "head_blocks": config.head_blocks, "num_heads": k,
+            "cluster_centres": cluster_centres.tolist(), "config": config.to_dict(),
+            "summary": summary}
+    mapfile.save_map(output, tensors, meta)
+    summary["map_bytes"] = Path(output).stat().st_size
+    if plots_dir is not None:
+        plots.training_curves(curves, att_curve, Path(plots_dir) / "training_curve.png")
+        plots.sampling_overlays(prepared[0], encoder, att, config, device,
+                                Path(plots_dir) / "sampling_overlay.png")
+    return summary

@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>acesel_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Visual relocalization for ROS 2 by scene coordinate regression (ACE) with attention and
+    edge sampled training buffers: map a scene from posed images or a bag, then localize a
+    camera in it from single images (node `localizer`, commands `map`, `localize`, `evaluate`).
+    PyTorch has no rosdep key: install it with pip (`pip install torch==2.13.0`, see README).
+  </description>
+  <maintainer email="acesel_ros@example.com">acesel_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <!-- torch, safetensors, rosbags: pip dependencies (setup.py install_requires). -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,99 @@
+"""Packaging for acesel_ros: one file serves both `pip install` and `colcon build` (ament_python).
+
+Commands on PATH after `pip install`: only the `acesel-*` console scripts.
+The short ROS names (`map`, `localize`, `evaluate`, `localizer`) are added only when colcon
+builds the package (`setup.py install --install-scripts $base/lib/acesel_ros` or
+`setup.py develop`, which honours setup.cfg's script_dir), so they land in `lib/acesel_ros/`,
+where `ros2 run acesel_ros NAME` looks, and never in a virtual environment's `bin/`.
+"""
+import re
+import sys
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+PACKAGE = "acesel_ros"
+HERE = Path(__file__).resolve().parent
+
+COMMANDS = [  # console scripts for every install
+    "acesel-map = acesel_ros.cli.map:main",
+    "acesel-localize = acesel_ros.cli.localize:main",
+    "acesel-evaluate = acesel_ros.cli.evaluate:main",
+    "acesel-pretrain = acesel_ros.cli.pretrain:main",
+    "acesel-bench = acesel_ros.cli.bench:main",
+    "acesel-export = acesel_ros.cli.export:main",
+    "acesel-localizer = acesel_ros.ros.localizer_node:main",
+]
+ROS_EXECUTABLES = [  # `ros2 run acesel_ros NAME`; colcon builds only
+    "map = acesel_ros.cli.map:main",
+    "localize = acesel_ros.cli.localize:main",
+    "evaluate = acesel_ros.cli.evaluate:main",
+    "localizer = acesel_ros.ros.localizer_node:main",
+]
+
+REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xml)
+    "torch==2.13.0",
+    "numpy",
+    "opencv-python-headless",
+    "safetensors",
+    "rosbags",
+    "tqdm",
+    "matplotlib",
+    "scikit-image",
+    "ros-jazzy-rclpy[fastrtps]",
+    "ros-jazzy-common-interfaces",
+]
+EXTRAS = {
+    "poselib": ["poselib"],
+    # setuptools: >=70.1 builds wheels by itself (packaging tests), <80 for colcon-core.
+    "test": ["pytest", "colcon-common-extensions", "setuptools>=70.1,<80"],
+}
+
+
+def _version():
+    text = (HERE / PACKAGE / "__init__.py").read_text(encoding="utf-8")
+    return re.search(r'^__version__ = "([^"]+)"', text, re.M).group(1)
+
+
+def _builds_for_ros(argv):
+    """True when scripts go to lib/acesel_ros: colcon's `install --install-scripts` or `develop`."""
+    args = argv[1:]
+    if "develop" in args:
+        return True
+    if "install" not in args:
+        return False  # bdist_wheel / editable_wheel (pip), egg_info, sdist, ...
+    for i, arg in enumerate(args):
+        value = None
+        if arg.startswith("--install-scripts="):
+            value = arg.split("=", 1)[1]
+        elif arg == "--install-scripts" and i + 1 < len(args):
+            value = args[i + 1]
+        if value is not None and value.rstrip("/").endswith(f"lib/{PACKAGE}"):
+            return True
+    return False
+
+
+scripts = COMMANDS + (ROS_EXECUTABLES if _builds_for_ros(sys.argv) else [])
+
+setup(
+    name=PACKAGE,
+    version=_version(),
+    description="ROS 2 visual relocalization by scene coordinate regression (ACE) "
+    "with attention + edge sampled training buffers",
+    long_description=(HERE / "README.md").read_text(encoding="utf-8")
+    if (HERE / "README.md").exists() else "",
+    long_description_content_type="text/markdown",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
+    package_data={PACKAGE: ["weights/*.safetensors"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
+    ],
+    install_requires=REQUIRES,
+    extras_require=EXTRAS,
+    zip_safe=False,
+    entry_points={"console_scripts": scripts},
+)

@@ -1,0 +1,237 @@
+"""Helpers for tests that run the localizer node in a subprocess and talk to it over DDS.
+
+One ROS domain per test run (random), loopback-only discovery, a unique namespace per test.
+The test side has its own rclpy Context spun on a background thread.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = random.SystemRandom().randint(1, 100)
+
+# discovery stays on this machine (the test side reads these at rclpy init)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_STATIC_PEERS"] = ""
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+
+
+def node_env(log_dir, **extra) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_LOG_DIR=str(log_dir),
+               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def unique_namespace() -> str:
+    return "/t" + uuid.uuid4().hex[:10]
+
+
+def wait_until(pred, timeout: float, poll: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(poll)
+    return bool(pred())
+
+
+class NodeProcess:
+    """A node subprocess whose merged stdout/stderr is collected line by line."""
+
+    def __init__(self, cmd, env):
+        self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def log(self) -> str:
+        return "\n".join(self.lines)
+
+    def wait_log(self, text: str, timeout: float = 10.0) -> bool:
+        return wait_until(lambda: text in self.log, timeout)
+
+    def interrupt(self, timeout: float = 5.0):
+        """SIGINT; returns (exit code or None if still running after timeout, seconds)."""
+        t0 = time.monotonic()
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            rc = None
+        return rc, time.monotonic() - t0
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=10)
+        self._reader.join(timeout=5)
+
+
+def launch_fake_node(tmp_path, namespace: str, params: dict, remaps=(), **env) -> NodeProcess:
+    """test/fake_localizer_node.py in `namespace` with -p NAME:=VALUE for each param."""
+    args = [sys.executable, str(ROOT / "test" / "fake_localizer_node.py"), "--ros-args",
+            "-r", f"__ns:={namespace}"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={_param_text(v)}"]
+    for r in remaps:
+        args += ["-r", r]
+    return NodeProcess(args, node_env(tmp_path / "ros_log", **env))
+
+
+def _param_text(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(repr(float(x)) for x in v) + "]"
+    return str(v)
+
+
+# ----- messages -----
+def stamp(sec: int, nanosec: int = 0):
+    from builtin_interfaces.msg import Time
+    return Time(sec=int(sec), nanosec=int(nanosec))
+
+
+def image_msg(arr: np.ndarray, encoding: str, t, step: int | None = None,
+              bigendian: bool = False, data: bytes | None = None, frame_id="camera_optical"):
+    from sensor_msgs.msg import Image
+    arr = np.ascontiguousarray(arr)
+    h, w = arr.shape[:2]
+    row = arr.strides[0] if arr.size else 0
+    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=int(bigendian))
+    msg.header.stamp, msg.header.frame_id = t, frame_id
+    msg.step = row if step is None else step
+    if data is None:
+        rows = arr.reshape(h, -1).view(np.uint8) if arr.size else arr.reshape(h, 0)
+        if step is not None and step > row:
+            rows = np.pad(rows, ((0, 0), (0, step - row)))
+        data = rows.tobytes()
+    msg.data = data
+    return msg
+
+
+def camera_info_msg(K, width: int, height: int, d=(), model: str = "plumb_bob",
+                    frame_id="camera_optical"):
+    from sensor_msgs.msg import CameraInfo
+    msg = CameraInfo(width=width, height=height, distortion_model=model)
+    msg.header.frame_id = frame_id
+    msg.k = [float(x) for x in np.asarray(K, dtype=np.float64).reshape(-1)]
+    msg.d = [float(x) for x in d]
+    return msg
+
+
+def grey(value0: int, value1: int, h: int = 48, w: int = 64) -> np.ndarray:
+    """Grey test image: pixel (0,0) = value0 (the fake's inlier count), (0,1) = value1."""
+    img = np.full((h, w), 100, np.uint8)
+    img[0, 0], img[0, 1] = value0, value1
+    return img
+
+
+class Client:
+    """Test-side ROS node: publishes to the node under test, records what it publishes."""
+
+    def __init__(self, namespace: str, image_topic: str | None = None,
+                 compressed: bool = False):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data, QoSProfile, DurabilityPolicy
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+        self._rclpy = rclpy
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node("acesel_test_client_" + uuid.uuid4().hex[:6],
+                                      context=self.ctx)
+        self.ns = namespace
+        self.lock = threading.Lock()
+        self.poses, self.poses_cov, self.diagnostics, self.initialposes = [], [], [], []
+        img_topic = image_topic or f"{namespace}/image"
+        if compressed:
+            self.image_pub = self.node.create_publisher(
+                CompressedImage, img_topic + "/compressed", qos_profile_sensor_data)
+        else:
+            self.image_pub = self.node.create_publisher(Image, img_topic,
+                                                        qos_profile_sensor_data)
+        self.info_pub = self.node.create_publisher(CameraInfo, f"{namespace}/camera_info",
+                                                   qos_profile_sensor_data)
+        self.node.create_subscription(PoseStamped, f"{namespace}/pose",
+                                      self._rec(self.poses), 50)
+        self.node.create_subscription(PoseWithCovarianceStamped,
+                                      f"{namespace}/pose_with_covariance",
+                                      self._rec(self.poses_cov), 50)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.node.create_subscription(
+            PoseWithCovarianceStamped, "/initialpose", self._rec(self.initialposes),
+            QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._spin = threading.Thread(target=self._spin_loop, daemon=True)
+        self._spin.start()
+
+    def _spin_loop(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down under us
+                return
+
+    def _rec(self, sink):
+        def cb(msg):
+            with self.lock:
+                sink.append(msg)
+        return cb
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name.startswith(self.ns.strip("/") + "/"):
+                with self.lock:
+                    self.diagnostics.append(st)
+
+    def stamps_ns(self, which=None) -> list[int]:
+        from acesel_ros.ros.conversions import stamp_to_ns
+        with self.lock:
+            return [stamp_to_ns(m.header.stamp) for m in (which or self.poses)]
+
+    def publish_until(self, msgs, pred, timeout: float, period: float = 0.1) -> bool:
+        """Publish msgs (camera info / image) every period until pred() or timeout."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for pub, m in msgs:
+                pub.publish(m)
+            if wait_until(pred, period):
+                return True
+        return bool(pred())
+
+    def wait_subscribers(self, timeout: float = 15.0) -> bool:
+        """Until the node under test subscribes to our image and camera_info topics."""
+        return wait_until(lambda: self.image_pub.get_subscription_count() > 0
+                          and self.info_pub.get_subscription_count() > 0, timeout)
+
+    def close(self):
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+        finally:
+            self._rclpy.try_shutdown(context=self.ctx)
+            self._spin.join(timeout=2)

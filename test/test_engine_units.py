@@ -1,0 +1,183 @@
+"""Numeric unit tests of the engine: loss, attention, sampling, head, buffer geometry, config."""
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from acesel_ros.core.attention import SpatialAttention
+from acesel_ros.core.buffer import augment
+from acesel_ros.core.config import LossConfig, SamplingConfig, preset
+from acesel_ros.core.encoder import AceEncoder, FastEncoder, feature_centres, load_encoder, save_encoder
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.head import RegressionHead
+from acesel_ros.core.loss import per_prediction_loss, reprojection_loss, tau
+from acesel_ros.core.sampling import (attention_edge_cells, candidate_cells, edge_cells,
+                                      sample_cells, top_fraction)
+from acesel_ros.core.trainer import kmeans
+
+
+def _cam(K, w2c, n):
+    return (torch.as_tensor(K, dtype=torch.float32).expand(n, 3, 3),
+            torch.as_tensor(w2c, dtype=torch.float32).expand(n, 3, 4))
+
+
+def test_tau_schedule_matches_ace():
+    cfg = LossConfig()
+    assert tau(0.0, cfg) == pytest.approx(51.0)
+    assert tau(0.6, cfg) == pytest.approx(math.sqrt(1 - 0.36) * 50 + 1)
+    assert tau(1.0, cfg) == pytest.approx(1.0)
+
+
+def test_reprojection_loss_equals_hand_computed_values():
+    cfg = LossConfig()
+    K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
+    w2c = np.hstack([np.eye(3), [[0.0], [0.0], [1.0]]])  # camera 1 m behind the world origin
+    # point A: world (0.1, 0, 1) -> cam (0.1, 0, 2) -> pixel (55, 40); observed at (58, 44): r = 5
+    # point B: behind the camera (cam z = -1) -> invalid, pulled to 10 m on the ray of (50, 40)
+    pred = torch.tensor([[0.1, 0.0, 1.0], [0.0, 0.0, -2.0]])
+    pix = torch.tensor([[58.0, 44.0], [50.0, 40.0]])
+    Kt, W = _cam(K, w2c, 2)
+    per, valid, err = per_prediction_loss(pred, pix, Kt, W, 0.0, cfg)
+    t0 = 51.0
+    assert valid.tolist() == [True, False]
+    assert err[0].item() == pytest.approx(5.0, abs=1e-4)
+    assert per[0].item() == pytest.approx(t0 * math.tanh(5.0 / t0), rel=1e-5)
+    # invalid target: camera-frame (0, 0, 10) -> world (0, 0, 9); distance from (0, 0, -2) = 11
+    assert per[1].item() == pytest.approx(11.0, rel=1e-5)
+    loss, stats = reprojection_loss(pred, pix, Kt, W, 0.0, cfg)
+    assert loss.item() == pytest.approx((t0 * math.tanh(5 / t0) + 11.0) / 2, rel=1e-5)
+    assert stats["inlier10"] == pytest.approx(0.5)
+    # with a ground-truth coordinate the 3-D term adds depth_weight * distance
+    gt = torch.tensor([[0.1, 0.0, 1.3], [0.0, 0.0, 0.0]])
+    per3, _, _ = per_prediction_loss(pred, pix, Kt, W, 0.0, cfg, gt, torch.tensor([True, False]))
+    assert per3[0].item() == pytest.approx(per[0].item() + cfg.depth_weight * 0.3, rel=1e-5)
+    assert per3[1].item() == pytest.approx(per[1].item(), rel=1e-6)
+
+
+def test_hard_clamp_and_near_plane_make_predictions_invalid():
+    cfg = LossConfig()
+    K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
+    w2c = np.hstack([np.eye(3), np.zeros((3, 1))])
+    pred = torch.tensor([[20.0, 0.0, 1.0], [0.0, 0.0, 0.05]])  # 2000 px off; 5 cm deep
+    Kt, W = _cam(K, w2c, 2)
+    _, valid, _ = per_prediction_loss(pred, torch.tensor([[50.0, 40.0]] * 2), Kt, W, 0.5, cfg)
+    assert valid.tolist() == [False, False]
+
+
+def test_attention_maps_sum_to_one_and_shapes():
+    torch.manual_seed(0)
+    att = SpatialAttention()
+    x = torch.randn(2, 512, 9, 13)
+    first, refined = att.maps(x)
+    assert first.shape == refined.shape == (2, 8, 9, 13)
+    assert torch.allclose(first.sum((2, 3)), torch.ones(2, 8), atol=1e-5)
+    assert torch.allclose(refined.sum((2, 3)), torch.ones(2, 8), atol=1e-5)
+    scores, enhanced = att(x)
+    assert scores.shape == (2, 9, 13) and enhanced.shape == x.shape
+    assert torch.allclose(scores.mean((1, 2)), torch.ones(2), atol=1e-4)
+    assert torch.allclose(enhanced.norm(dim=1), torch.full((2, 9, 13), math.sqrt(512)), atol=1e-3)
+    # each partition is weighted by its own map: scaling partition 0's input changes only
+    # partition 0's maps (grouped convolutions)
+    x2 = x.clone()
+    x2[:, :64] *= 3
+    f2, _ = att.maps(x2)
+    assert not torch.allclose(f2[:, 0], first[:, 0]) and torch.allclose(f2[:, 1:], first[:, 1:])
+
+
+def test_top_fraction_and_edge_sampler():
+    scores = np.arange(20, dtype=float).reshape(4, 5)
+    m = top_fraction(scores, 0.3)
+    assert m.sum() == 6 and set(scores[m]) == {14, 15, 16, 17, 18, 19}
+    # an image with one vertical edge at x = 40: only cells of column 4 (pixels 32..39)
+    # and 5 (40..47) may hold edge pixels
+    img = np.zeros((48, 96), np.uint8)
+    img[:, 40:] = 200
+    cfg = SamplingConfig()
+    edges = cv2.Canny(img, cfg.canny_low, cfg.canny_high) > 0
+    cells = edge_cells(edges, 6, 12)
+    cols = set(np.nonzero(cells)[1])
+    assert cells.any() and cols <= {4, 5}
+    mask = candidate_cells("edge", img, None, 6, 12, cfg)
+    assert (mask == cells).all()
+    # attention ∩ edge: with high attention only on the left half, the edge survives and is
+    # widened by gamma = 7 px: cells whose centre lies within 7 px of the edge pixels
+    sc = np.zeros((6, 12))
+    sc[:, :6] = 1.0
+    ae = attention_edge_cells(sc, edges, SamplingConfig(sigma=0.5, gamma_px=7.0))
+    centres_x = feature_centres(6, 12)[0, :, 0].numpy()
+    edge_x = np.nonzero(edges.any(0))[0]
+    near = np.array([np.min(np.abs(edge_x - cx)) <= 7 for cx in centres_x])
+    assert ae.any() and (ae.any(0) <= near).all()
+    # with attention only on the right side far from the edge, nothing survives
+    sc2 = np.zeros((6, 12))
+    sc2[:, 9:] = 1.0
+    assert not attention_edge_cells(sc2, edges, SamplingConfig(sigma=0.25, gamma_px=7.0)).any()
+    rng = np.random.default_rng(0)
+    picked = sample_cells(cells, 3, rng)
+    assert len(picked) == 3 and all(cells[r, c] for r, c in picked)
+
+
+def test_augment_affine_maps_pixels_back_exactly():
+    rng = np.random.default_rng(1)
+    img = (np.random.default_rng(2).random((60, 80)) * 255).astype(np.uint8)
+    cfg = preset("test")
+    warped, A, valid = augment(img, cfg, rng)
+    # a pixel of the warped image, mapped back, lands where the same grey value came from
+    Ainv = cv2.invertAffineTransform(A)
+    ys, xs = np.nonzero(cv2.erode(valid.astype(np.uint8), np.ones((9, 9))) > 0)
+    for y, x in list(zip(ys, xs))[::97][:20]:
+        ox, oy = Ainv @ [x, y, 1.0]
+        ref = cv2.getRectSubPix(img.astype(np.float32), (1, 1), (float(ox), float(oy)))[0, 0]
+        assert abs(float(warped[y, x]) - ref) < 2.0
+
+
+def test_head_is_homogeneous_and_centred():
+    head = RegressionHead(width=32, blocks=1, centre=(1.0, 2.0, 3.0))
+    with torch.no_grad():
+        for p in head.parameters():
+            p.zero_()
+        head.fc3.bias.copy_(torch.tensor([1.0, -2.0, 0.5, 0.0]))
+    out = head(torch.randn(5, 512))
+    w = math.log(2) + RegressionHead.W_MIN  # softplus(0) + w_min
+    expect = torch.tensor([1.0 / w + 1, -2.0 / w + 2, 0.5 / w + 3])
+    assert torch.allclose(out, expect.expand(5, 3), atol=1e-5)
+
+
+def test_encoder_interface_and_roundtrip(tmp_path):
+    for enc in (FastEncoder().eval(), AceEncoder().eval()):
+        with torch.no_grad():
+            y = enc(torch.zeros(1, 1, 64, 96))
+        assert y.shape == (1, 512, 8, 12)
+    enc = FastEncoder().eval()
+    save_encoder(enc, tmp_path / "e.safetensors")
+    loaded, sha = load_encoder(tmp_path / "e.safetensors")
+    x = torch.randn(1, 1, 48, 64)
+    with torch.no_grad():
+        assert torch.equal(loaded(x), enc(x))
+    assert len(sha) == 64
+    # ACE's layout loads from a plain state_dict .pt (weights_only)
+    torch.save(AceEncoder().state_dict(), tmp_path / "ace.pt")
+    ace, sha2 = load_encoder(tmp_path / "ace.pt")
+    assert ace.arch == "ace" and sha2 != sha
+    torch.save({"conv1.weight": torch.zeros(3)}, tmp_path / "bad.pt")
+    with pytest.raises(InputError, match="bad.pt"):
+        load_encoder(tmp_path / "bad.pt")
+
+
+def test_presets_and_bad_config():
+    assert preset("paper").buffer_size == 8_000_000 and preset("paper").batch_size == 5120
+    assert preset("cpu", sampling={"strategy": "edge"}).sampling.strategy == "edge"
+    with pytest.raises(InputError, match="preset"):
+        preset("fast")
+    with pytest.raises(InputError, match="sampling"):
+        preset("cpu", sampling={"strategy": "best"})
+
+
+def test_kmeans_separates_two_clusters():
+    rng = np.random.default_rng(0)
+    pts = np.vstack([rng.normal(0, 0.1, (20, 3)), rng.normal(10, 0.1, (30, 3))])
+    centres, labels = kmeans(pts, 2, rng)
+    assert sorted(np.bincount(labels).tolist()) == [20, 30]
+    assert np.allclose(sorted(centres[:, 0]), [0, 10], atol=0.2)

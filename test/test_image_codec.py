@@ -1,0 +1,217 @@
+"""Image decoding without cv_bridge, CameraInfo parsing and undistortion (no ROS needed)."""
+from __future__ import annotations
+
+import array
+
+import cv2
+import numpy as np
+import pytest
+
+from acesel_ros.ros.camera_model import (Undistorter, camera_model_from_fields,
+                                         camera_model_from_msg)
+from acesel_ros.ros.image_codec import (DecodeError, decode_compressed, decode_image,
+                                        decode_image_msg)
+
+RNG = np.random.default_rng(3)
+
+
+def padded(rows: np.ndarray, step: int, fill: int = 0xAB) -> bytes:
+    """Row bytes (h x row_bytes uint8) padded with `fill` to `step` bytes per row."""
+    h, n = rows.shape
+    out = np.full((h, step), fill, np.uint8)
+    out[:, :n] = rows
+    return out.tobytes()
+
+
+def test_mono8_with_step_padding():
+    img = RNG.integers(0, 256, (5, 7), dtype=np.uint8)
+    out = decode_image(5, 7, "mono8", 12, False, padded(img, 12))
+    assert out.dtype == np.uint8 and out.shape == (5, 7)
+    np.testing.assert_array_equal(out, img)
+    np.testing.assert_array_equal(decode_image(5, 7, "8UC1", 7, False, img.tobytes()), img)
+
+
+def test_mono8_accepts_message_buffer_types():
+    img = RNG.integers(0, 256, (3, 4), dtype=np.uint8)
+    for data in (img.tobytes(), bytearray(img.tobytes()), array.array("B", img.tobytes()),
+                 img.reshape(-1).tolist()):
+        np.testing.assert_array_equal(decode_image(3, 4, "mono8", 4, 0, data), img)
+
+
+def test_mono16_little_and_big_endian_scaled_by_1_over_257():
+    v = np.array([[0, 257, 65535], [512, 1000, 30000]], np.uint16)
+    want = np.array([[0, 1, 255], [1, 3, 116]], np.uint8)  # floor(v / 257)
+    le = v.astype("<u2").view(np.uint8).reshape(2, 6)
+    be = v.astype(">u2").view(np.uint8).reshape(2, 6)
+    np.testing.assert_array_equal(decode_image(2, 3, "mono16", 6, False, le.tobytes()), want)
+    np.testing.assert_array_equal(decode_image(2, 3, "mono16", 6, True, be.tobytes()), want)
+    # the flag matters: big-endian bytes read as little-endian give other values
+    assert not np.array_equal(decode_image(2, 3, "mono16", 6, False, be.tobytes()), want)
+    # odd padding (step 7) still lines the rows up
+    np.testing.assert_array_equal(decode_image(2, 3, "16UC1", 7, True, padded(be, 7)), want)
+
+
+@pytest.mark.parametrize("encoding,order", [("rgb8", [0, 1, 2]), ("bgr8", [2, 1, 0]),
+                                            ("rgba8", [0, 1, 2, None]),
+                                            ("bgra8", [2, 1, 0, None])])
+def test_colour_encodings_give_rgb(encoding, order):
+    rgb = RNG.integers(0, 256, (4, 5, 3), dtype=np.uint8)
+    n = len(order)
+    raw = np.zeros((4, 5, n), np.uint8)
+    for k, src in enumerate(order):
+        raw[..., k] = 77 if src is None else rgb[..., src]  # alpha 77
+    step = 5 * n + 3
+    out = decode_image(4, 5, encoding, step, False, padded(raw.reshape(4, -1), step))
+    assert out.shape == (4, 5, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
+    np.testing.assert_array_equal(out, rgb)
+
+
+def test_known_pixel_order_bgr8():
+    out = decode_image(1, 1, "bgr8", 3, False, bytes([10, 20, 30]))
+    assert out[0, 0].tolist() == [30, 20, 10]
+
+
+def test_output_does_not_alias_the_message_buffer():
+    data = bytearray(range(12))
+    out = decode_image(3, 4, "mono8", 4, False, data)
+    data[0] = 99
+    assert out[0, 0] == 0
+
+
+@pytest.mark.parametrize("args,reason", [
+    ((2, 2, "yuv422", 4, False, bytes(8)), "unsupported encoding 'yuv422'"),
+    ((2, 3, "mono8", 3, False, bytes(5)), "data has 5 bytes, expected step*height = 3*2 = 6"),
+    ((2, 3, "mono8", 3, False, bytes(7)), "data has 7 bytes"),
+    ((2, 3, "rgb8", 8, False, bytes(16)), "step 8 < width*bytes_per_pixel = 3*3 = 9"),
+    ((2, 3, "mono16", 5, False, bytes(10)), "step 5 < width*bytes_per_pixel = 3*2 = 6"),
+    ((0, 3, "mono8", 3, False, b""), "zero-size image (3x0)"),
+    ((2, 0, "mono8", 0, False, b""), "zero-size image (0x2)"),
+])
+def test_bad_images_raise_with_reason(args, reason):
+    with pytest.raises(DecodeError) as e:
+        decode_image(*args)
+    assert reason in str(e.value)
+    assert isinstance(e.value, ValueError) and "\n" not in str(e.value)
+
+
+def test_decode_image_msg_reads_fields():
+    class Msg:
+        height, width, encoding, step, is_bigendian = 1, 2, "rgb8", 6, 0
+        data = bytes([1, 2, 3, 4, 5, 6])
+    assert decode_image_msg(Msg()).tolist() == [[[1, 2, 3], [4, 5, 6]]]
+
+
+def test_compressed_png_grey_and_colour_exact():
+    g = RNG.integers(0, 256, (6, 9), dtype=np.uint8)
+    np.testing.assert_array_equal(decode_compressed("png", cv2.imencode(".png", g)[1]), g)
+    rgb = RNG.integers(0, 256, (6, 9, 3), dtype=np.uint8)
+    png = cv2.imencode(".png", rgb[:, :, ::-1].copy())[1].tobytes()  # OpenCV writes BGR
+    np.testing.assert_array_equal(decode_compressed("rgb8; png compressed bgr8", png), rgb)
+
+
+def test_compressed_jpeg_and_errors():
+    g = np.tile(np.arange(0, 256, 4, dtype=np.uint8), (32, 1))
+    out = decode_compressed("jpeg", cv2.imencode(".jpg", g, [cv2.IMWRITE_JPEG_QUALITY, 95])[1])
+    assert out.shape == g.shape and np.abs(out.astype(int) - g).mean() < 3
+    with pytest.raises(DecodeError, match="cannot decode"):
+        decode_compressed("jpeg", b"not a jpeg at all")
+    with pytest.raises(DecodeError, match="no data"):
+        decode_compressed("jpeg", b"")
+    with pytest.raises(DecodeError, match="depth"):
+        decode_compressed("16UC1; compressedDepth png", b"\x00" * 20)
+
+
+# ----- CameraInfo -----
+def test_camera_info_k_is_row_major():
+    m = camera_model_from_fields([500, 0, 320.5, 0, 510, 240.25, 0, 0, 1], [0] * 5,
+                                 "plumb_bob", 640, 480)
+    assert m.K[0, 0] == 500 and m.K[1, 1] == 510
+    assert m.K[0, 2] == 320.5 and m.K[1, 2] == 240.25  # column-major would put cx at K[2, 0]
+    assert m.K[2].tolist() == [0, 0, 1]
+    assert not m.distorted and (m.width, m.height) == (640, 480)
+
+
+@pytest.mark.parametrize("k,reason", [
+    ([float("nan"), 0, 320, 0, 500, 240, 0, 0, 1], "NaN"),
+    ([500, 0, 320, 0, float("inf"), 240, 0, 0, 1], "NaN or inf"),
+    ([0] * 9, "fx=0 fy=0 is not positive"),
+    ([500, 0, 320, 0, -5, 240, 0, 0, 1], "fy=-5 is not positive"),
+    ([500, 0, 320, 0, 500, 240], "has 6 values, expected 9"),
+    ([500, 0, 320, 0, 500, 240, 0, 0, 0], "last row"),
+])
+def test_camera_info_bad_k_rejected(k, reason):
+    with pytest.raises(DecodeError) as e:
+        camera_model_from_fields(k, [], "plumb_bob", 640, 480)
+    assert reason in str(e.value)
+
+
+def test_camera_info_distortion_checks():
+    k = [500, 0, 320, 0, 500, 240, 0, 0, 1]
+    with pytest.raises(DecodeError, match="unsupported distortion_model 'weird'"):
+        camera_model_from_fields(k, [0.1, 0, 0, 0, 0], "weird")
+    assert not camera_model_from_fields(k, [0.0] * 5, "weird").distorted  # zeros: nothing to do
+    with pytest.raises(DecodeError, match="NaN"):
+        camera_model_from_fields(k, [float("nan"), 0, 0, 0, 0], "plumb_bob")
+    with pytest.raises(DecodeError, match="binning"):
+        camera_model_from_fields(k, [], "plumb_bob", 640, 480, binning_x=2)
+    assert camera_model_from_fields(k, [0.1, 0, 0, 0, 0], "plumb_bob").distorted
+
+
+def test_image_size_must_match_camera_info():
+    m = camera_model_from_fields([500, 0, 320, 0, 500, 240, 0, 0, 1], [], "", 640, 480)
+    m.check_image_size(640, 480)
+    with pytest.raises(DecodeError, match="image is 320x240 but camera_info is for 640x480"):
+        m.check_image_size(320, 240)
+    camera_model_from_fields([500, 0, 320, 0, 500, 240, 0, 0, 1]).check_image_size(99, 77)
+
+
+def test_camera_model_from_msg_fields():
+    from sensor_msgs.msg import CameraInfo
+    msg = CameraInfo(width=64, height=48, distortion_model="plumb_bob")
+    msg.k = [50.0, 0.0, 31.5, 0.0, 52.0, 23.5, 0.0, 0.0, 1.0]
+    msg.d = [0.0] * 5
+    m = camera_model_from_msg(msg)
+    assert m.K.tolist() == [[50, 0, 31.5], [0, 52, 23.5], [0, 0, 1]]
+
+
+# ----- undistortion -----
+def test_zero_distortion_is_identity():
+    img = RNG.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    m = camera_model_from_fields([50, 0, 32, 0, 50, 24, 0, 0, 1], [0.0] * 5, "plumb_bob")
+    und = Undistorter()
+    out = und(img, m)
+    np.testing.assert_array_equal(out, img)
+    assert und.cached == 0
+
+
+def _blob_centroid(img):
+    ys, xs = np.mgrid[: img.shape[0], : img.shape[1]]
+    w = img.astype(np.float64)
+    w[w < 0.2 * w.max()] = 0
+    return np.array([(w * xs).sum() / w.sum(), (w * ys).sum() / w.sum()])
+
+
+def _blob(h, w, centre, sigma=2.0):
+    ys, xs = np.mgrid[:h, :w]
+    g = np.exp(-((xs - centre[0]) ** 2 + (ys - centre[1]) ** 2) / (2 * sigma ** 2))
+    return (255 * g).astype(np.uint8)
+
+
+@pytest.mark.parametrize("model,D", [("plumb_bob", [-0.3, 0.1, 0.001, -0.002, 0.0]),
+                                     ("equidistant", [0.05, -0.02, 0.01, 0.0])])
+def test_undistortion_moves_a_point_to_its_pinhole_position(model, D):
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    pu = np.array([265.0, 205.0])  # where the point is in the undistorted (pinhole) image
+    ray = np.array([[[(pu[0] - 160) / 300, (pu[1] - 120) / 300, 1.0]]])
+    if model == "equidistant":
+        pd = cv2.fisheye.projectPoints(ray, np.zeros(3), np.zeros(3), K, np.array(D))[0]
+    else:
+        pd = cv2.projectPoints(ray, np.zeros(3), np.zeros(3), K, np.array(D))[0]
+    pd = pd.reshape(2)
+    assert np.linalg.norm(pd - pu) > 5  # the distortion really moves it
+    m = camera_model_from_fields(K.reshape(-1), D, model, 320, 240)
+    und = Undistorter()
+    out = und(_blob(240, 320, pd), m)
+    np.testing.assert_allclose(_blob_centroid(out), pu, atol=0.6)
+    und(_blob(240, 320, pd), m)
+    assert und.cached == 1  # same calibration: maps reused

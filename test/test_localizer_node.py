@@ -1,0 +1,269 @@
+"""The localizer node over real DDS: the node runs in a subprocess (test/fake_localizer_node.py:
+the product node with a fake engine injected), this process publishes images and camera info
+and checks what comes back. Own ROS domain per run, a namespace per test, bounded waits."""
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from acesel_ros.core.geometry import invert, make_pose, quat_to_rotmat, rotmat_to_quat
+from acesel_ros.ros.conversions import pose_to_matrix, stamp_to_ns
+from acesel_ros.ros.node_config import defaults
+
+from fake_localizer_node import COV_DIAG, FAKE_R
+from ros_harness import (ROOT, Client, camera_info_msg, grey, image_msg, launch_fake_node,
+                         node_env, stamp, unique_namespace, wait_until)
+
+K = np.array([[50.0, 0, 32.0], [0, 50.0, 24.0], [0, 0, 1]])
+W, H = 64, 48
+
+
+@contextlib.contextmanager
+def running(tmp_path, params=None, remaps=(), compressed=False, image_topic=None, **env):
+    ns = unique_namespace()
+    p = {"map_path": "unused-by-the-fake.acesel", "max_rate_hz": 0.0}
+    p.update(params or {})
+    proc = launch_fake_node(tmp_path, ns, p, remaps=remaps, **env)
+    client = None
+    try:
+        client = Client(ns, image_topic=image_topic and f"{ns}/{image_topic}",
+                        compressed=compressed)
+        assert proc.wait_log("ready:", 20), f"node did not start:\n{proc.log}"
+        assert client.wait_subscribers(15), f"node never subscribed:\n{proc.log}"
+        yield proc, client
+    finally:
+        if client is not None:
+            client.close()
+        proc.stop()
+
+
+def info():
+    return camera_info_msg(K, W, H)
+
+
+def wait_stamp(client, t, timeout=8.0):
+    return wait_until(lambda: stamp_to_ns(t) in client.stamps_ns(), timeout)
+
+
+def send_until_stamp(client, img_msg, timeout=10.0):
+    """Publish camera info + image until a pose with the image's stamp arrives."""
+    want = stamp_to_ns(img_msg.header.stamp)
+    return client.publish_until([(client.info_pub, info()), (client.image_pub, img_msg)],
+                                lambda: want in client.stamps_ns(), timeout, period=0.2)
+
+
+def last_diag_values(client) -> dict:
+    with client.lock:
+        st = client.diagnostics[-1] if client.diagnostics else None
+    return {} if st is None else {kv.key: kv.value for kv in st.values}
+
+
+def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
+    with running(tmp_path, {"map_frame": "world_test", "publish_initialpose": True}) as (
+            proc, client):
+        first = image_msg(grey(150, 42), "mono8", stamp(1234, 5678))
+        assert send_until_stamp(client, first), proc.log
+        with client.lock:
+            ps = next(m for m in client.poses if stamp_to_ns(m.header.stamp) == 1234 * 10**9 + 5678)
+        assert ps.header.frame_id == "world_test"
+        p, o = ps.pose.position, ps.pose.orientation
+        assert (p.x, p.y, p.z) == (42.0, 50.0, 32.0)  # (g[0,1], fx, cx) from the fake
+        w, x, y, z = rotmat_to_quat(FAKE_R)
+        np.testing.assert_allclose([o.x, o.y, o.z, o.w], [x, y, z, w], atol=1e-9)
+        assert abs(o.w - o.x) > 0.1  # the fake's rotation tells the two orders apart
+        assert wait_until(lambda: 1234 * 10**9 + 5678 in client.stamps_ns(client.poses_cov), 5)
+        with client.lock:
+            pc = next(m for m in client.poses_cov if m.header.stamp.sec == 1234)
+        assert pc.header.frame_id == "world_test"
+        np.testing.assert_allclose(pose_to_matrix(pc.pose.pose), pose_to_matrix(ps.pose),
+                                   atol=1e-12)
+        np.testing.assert_allclose(np.reshape(pc.pose.covariance, (6, 6)), np.diag(COV_DIAG))
+        # more confident poses: /initialpose was sent once, for the first one
+        for i in range(3):
+            assert send_until_stamp(client, image_msg(grey(200, i), "mono8", stamp(1300 + i)))
+        assert wait_until(lambda: len(client.initialposes) >= 1, 5)
+        time.sleep(0.3)
+        assert len(client.initialposes) == 1
+        assert client.initialposes[0].header.stamp.sec == 1234
+        assert client.initialposes[0].header.frame_id == "world_test"
+        # diagnostics at 1 Hz report the published poses
+        assert wait_until(lambda: int(last_diag_values(client).get("poses_published", 0)) >= 4,
+                          4), client.diagnostics[-1:]
+        vals = last_diag_values(client)
+        assert vals["last_inliers"] == "200" and vals["localizer_errors"] == "0"
+        assert float(vals["latency_ms_max"] if vals["latency_ms_max"] != "n/a" else 0) < 2000
+
+
+def test_colour_encodings_and_base_frame_extrinsic(tmp_path):
+    c2b = [0.2, 0.0, 1.0, 0.5, -0.5, 0.5, -0.5]  # camera 0.2 m ahead, 1 m up, optical axes
+    with running(tmp_path, {"base_frame": "base_link", "camera_to_base": c2b}) as (_, client):
+        bgr = np.zeros((H, W, 3), np.uint8)
+        bgr[..., 0], bgr[..., 1], bgr[..., 2] = 10, 20, 150  # B, G, R: R is the fake's g
+        bgr[0, 1] = (1, 2, 33)
+        msg = image_msg(bgr, "bgr8", stamp(50))
+        assert send_until_stamp(client, msg)
+        with client.lock:
+            T_pub = pose_to_matrix(client.poses[-1].pose)
+        T_map_cam = make_pose(FAKE_R, [33.0, 50.0, 32.0])
+        T_base_cam = make_pose(quat_to_rotmat(c2b[3:]), c2b[:3])
+        np.testing.assert_allclose(T_pub, T_map_cam @ invert(T_base_cam), atol=1e-9)
+        # lever arm: the base origin is not where the camera is
+        assert np.linalg.norm(T_pub[:3, 3] - T_map_cam[:3, 3]) == pytest.approx(np.hypot(0.2, 1))
+
+
+def test_below_min_inliers_not_published(tmp_path):
+    with running(tmp_path, {"min_inliers": 120}) as (proc, client):
+        assert send_until_stamp(client, image_msg(grey(130, 1), "mono8", stamp(10)))
+        low = image_msg(grey(119, 2), "mono8", stamp(11))
+        # keep sending the low one until the node reports it localized it (119 inliers)
+        assert client.publish_until([(client.image_pub, low)],
+                                    lambda: last_diag_values(client).get("last_inliers") == "119",
+                                    8, period=0.2), proc.log
+        assert send_until_stamp(client, image_msg(grey(120, 3), "mono8", stamp(12)))
+        stamps = client.stamps_ns()
+        assert 11 * 10**9 not in stamps
+        assert {10 * 10**9, 12 * 10**9} <= set(stamps)
+
+
+def test_bad_inputs_are_dropped_with_a_reason_and_node_keeps_answering(tmp_path):
+    with running(tmp_path) as (proc, client):
+        def expect(reason, msgs, timeout=8.0):
+            assert client.publish_until(msgs, lambda: reason in proc.log, timeout,
+                                        period=0.2), f"no '{reason}' in log:\n{proc.log}"
+
+        good = grey(150, 9)
+        img = client.image_pub
+        expect("no camera_info received yet", [(img, image_msg(good, "mono8", stamp(1)))])
+        short = image_msg(good, "mono8", stamp(3), data=good.tobytes()[:-10])
+        zero = image_msg(np.zeros((0, 0), np.uint8), "mono8", stamp(4))
+        narrow = image_msg(good, "mono8", stamp(5), step=W - 1, data=b"\0" * ((W - 1) * H))
+        big = image_msg(np.full((H * 2, W * 2), 150, np.uint8), "mono8", stamp(6))
+        cases = [("unsupported encoding 'yuv422'", image_msg(good, "yuv422", stamp(2))),
+                 ("data has 3062 bytes, expected step*height", short),
+                 ("zero-size image", zero),
+                 ("step 63 < width*bytes_per_pixel", narrow),
+                 ("image is 128x96 but camera_info is for 64x48", big),
+                 ("fake engine failure", image_msg(grey(7, 0), "mono8", stamp(7)))]
+        for reason, msg in cases:
+            expect(reason, [(client.info_pub, info()), (img, msg)])
+        # unusable camera info: first the node ignores it, then images are dropped for it
+        nan_info = camera_info_msg([[np.nan, 0, 32], [0, 50, 24], [0, 0, 1]], W, H)
+        expect("ignoring camera_info", [(client.info_pub, nan_info)])
+        expect("is unusable: camera_info k contains NaN",
+               [(client.info_pub, nan_info), (img, image_msg(good, "mono8", stamp(8)))])
+        zero_f = camera_info_msg([[0, 0, 32], [0, 0, 24], [0, 0, 1]], W, H)
+        expect("fx=0 fy=0 is not positive", [(client.info_pub, zero_f)])
+        expect("is unusable: camera_info focal length",
+               [(client.info_pub, zero_f), (img, image_msg(good, "mono8", stamp(9)))])
+        assert proc.proc.poll() is None, proc.log
+        assert send_until_stamp(client, image_msg(good, "mono8", stamp(20))), proc.log
+        assert set(client.stamps_ns()) == {20 * 10**9}  # none of the bad ones got through
+        assert wait_until(lambda: int(last_diag_values(client).get("rejected_input", 0)) >= 7
+                          and int(last_diag_values(client).get("localizer_errors", 0)) >= 1, 4)
+
+
+def test_newest_frame_wins_and_stale_frames_are_counted(tmp_path):
+    with running(tmp_path, FAKE_LOCALIZER_DELAY_S=0.3) as (proc, client):
+        assert send_until_stamp(client, image_msg(grey(150, 0), "mono8", stamp(1)), 15)
+        sent = [stamp(100 + i) for i in range(15)]
+        for t in sent:  # 15 frames at ~50 Hz while each localization takes 0.3 s
+            client.image_pub.publish(image_msg(grey(150, 0), "mono8", t))
+            time.sleep(0.02)
+        assert wait_stamp(client, sent[-1], 6), proc.log  # the newest one is localized
+        got = [s for s in client.stamps_ns() if s >= 100 * 10**9]
+        assert len(got) <= 4, got  # most were replaced while the worker was busy
+        assert got == sorted(got)
+        assert wait_until(lambda: int(last_diag_values(client).get("dropped_stale", 0)) >= 8, 4)
+
+
+def test_max_rate_limits_localizations(tmp_path):
+    with running(tmp_path, {"max_rate_hz": 4.0}) as (proc, client):
+        assert send_until_stamp(client, image_msg(grey(150, 0), "mono8", stamp(1)))
+        t0 = time.monotonic()
+        i = 0
+        while time.monotonic() - t0 < 2.0:  # 30 Hz input for 2 s
+            client.image_pub.publish(image_msg(grey(150, 0), "mono8", stamp(100, i)))
+            i += 1
+            time.sleep(1 / 30)
+        time.sleep(0.5)
+        got = [s for s in client.stamps_ns() if s >= 100 * 10**9]
+        assert i >= 40
+        assert 4 <= len(got) <= 10, (len(got), i)
+
+
+def test_compressed_transport_follows_image_remap(tmp_path):
+    params = {"image_transport": "compressed"}
+    with running(tmp_path, params, remaps=["image:=cam/color"], compressed=True,
+                 image_topic="cam/color") as (proc, client):
+        from sensor_msgs.msg import CompressedImage
+        ok, png = cv2.imencode(".png", grey(160, 77))
+        msg = CompressedImage(format="png", data=png.tobytes())
+        msg.header.stamp = stamp(77, 7)
+        assert send_until_stamp(client, msg), proc.log
+        with client.lock:
+            assert client.poses[-1].pose.position.x == 77.0
+        assert "cam/color/compressed" in proc.log
+
+
+def test_sigint_exits_cleanly_within_5s(tmp_path):
+    with running(tmp_path, FAKE_LOCALIZER_DELAY_S=0.5) as (proc, client):
+        assert send_until_stamp(client, image_msg(grey(150, 0), "mono8", stamp(1)), 15)
+        client.image_pub.publish(image_msg(grey(150, 0), "mono8", stamp(2)))
+        time.sleep(0.1)  # a localization is in progress
+        rc, seconds = proc.interrupt(timeout=5.0)
+        assert rc == 0, proc.log
+        assert seconds < 5.0
+        assert "Traceback" not in proc.log
+
+
+def _product_node(tmp_path, *args):
+    cmd = [sys.executable, "-m", "acesel_ros.ros.localizer_node", *args]
+    return subprocess.run(cmd, env=node_env(tmp_path), cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_missing_map_path_or_file_is_one_line_and_exit_2(tmp_path):
+    r = _product_node(tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "map_path is required" in r.stderr
+    missing = tmp_path / "nope.acesel"
+    r = _product_node(tmp_path, "--ros-args", "-p", f"map_path:={missing}")
+    assert r.returncode == 2 and str(missing) in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+    r = _product_node(tmp_path, "--ros-args", "-p", f"map_path:={missing}", "-p", "device:=gpu")
+    assert r.returncode == 2 and "device" in r.stderr
+
+
+def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
+    doc = yaml.safe_load((ROOT / "config" / "localizer.yaml").read_text())
+    yaml_params = doc["localizer"]["ros__parameters"]
+    declared = defaults()
+    for name, value in yaml_params.items():
+        assert name in declared, f"{name} is in the yaml but not declared by the node"
+        assert declared[name] == value and type(declared[name]) is type(value), name
+    # TODO(lead): image_transport belongs in config/localizer.yaml (and test_packaging);
+    # then this set becomes empty.
+    assert set(declared) - set(yaml_params) <= {"image_transport"}
+    # what the running node actually declares
+    from rcl_interfaces.srv import DescribeParameters, GetParameters
+    with running(tmp_path) as (proc, client):
+        node_name = f"{client.ns}/localizer"
+        names = sorted(declared)
+        get = client.node.create_client(GetParameters, f"{node_name}/get_parameters")
+        desc = client.node.create_client(DescribeParameters, f"{node_name}/describe_parameters")
+        assert get.wait_for_service(timeout_sec=10) and desc.wait_for_service(timeout_sec=10)
+        values = get.call(GetParameters.Request(names=names), timeout_sec=10).values
+        described = desc.call(DescribeParameters.Request(names=names), timeout_sec=10)
+        from rclpy.parameter import parameter_value_to_python
+        got = dict(zip(names, (parameter_value_to_python(v) for v in values)))
+        got["camera_to_base"] = list(got["camera_to_base"])
+        want = dict(declared, map_path="unused-by-the-fake.acesel", max_rate_hz=0.0)
+        assert got == want
+        assert all(d.description for d in described.descriptors)

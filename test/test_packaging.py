@@ -1,0 +1,260 @@
+"""Packaging: the colcon (ament_python) install layout, the ament index, the params file, and
+what a plain `pip install` puts on PATH (the acesel-* commands only, never `bin/map`)."""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = "acesel_ros"
+SOURCES = ["package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "config", PKG]
+ROS_EXECUTABLES = ["map", "localize", "evaluate", "localizer"]
+COMMANDS = ["acesel-map", "acesel-localize", "acesel-evaluate", "acesel-pretrain",
+            "acesel-bench", "acesel-export", "acesel-localizer"]
+DUMMY_WEIGHTS = "weights/zz_packaging_test.safetensors"  # proves package_data is installed
+TIMEOUT = 300
+
+
+def _copy_source(dest: Path) -> Path:
+    """Copy just what packaging needs (no .git, venvs or build output) into dest."""
+    dest.mkdir(parents=True)
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+    for name in SOURCES + ["README.md"]:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=skip)
+        elif src.is_file():
+            shutil.copy2(src, dest / name)
+        else:
+            assert name == "README.md", f"packaging source {name} is missing"
+    weights = dest / PKG / DUMMY_WEIGHTS
+    weights.parent.mkdir(exist_ok=True)
+    weights.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{}      ")  # empty safetensors
+    return dest
+
+
+def _clean_env(**extra) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH", "CMAKE_PREFIX_PATH",
+                        "PYTHONPATH")}
+    env.update(extra)
+    return env
+
+
+def _run(cmd, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT, **kw)
+
+
+# --------------------------------------------------------------------------- colcon build
+
+
+@pytest.fixture(scope="module")
+def colcon_ws(tmp_path_factory):
+    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
+    if colcon is None:
+        pytest.fail("colcon not found: install the test extra (pip install -e .[test])")
+    ws = tmp_path_factory.mktemp("colcon_ws")
+    _copy_source(ws / "src" / PKG)
+    proc = _run([colcon, "--log-base", "log", "build", "--base-paths", "src",
+                 "--build-base", "build", "--install-base", "install",
+                 "--packages-select", PKG, "--event-handlers", "console_direct+"],
+                cwd=ws, env=_clean_env(COLCON_HOME=str(ws / "colcon_home")))
+    return ws, proc
+
+
+def test_colcon_build_succeeds_without_implicit_installs(colcon_ws):
+    ws, proc = colcon_ws
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    out = proc.stdout + proc.stderr
+    # colcon-ros warns when it has to install the marker / package.xml itself
+    assert "doesn't explicitly install" not in out, out[-4000:]
+    prefix = ws / "install" / PKG
+    assert (prefix / "share/ament_index/resource_index/packages" / PKG).is_file()
+    assert (prefix / "share" / PKG / "package.xml").is_file()
+    assert (prefix / "share" / PKG / "config/localizer.yaml").is_file()
+    site = list((prefix / "lib").glob(f"python3*/site-packages/{PKG}"))
+    assert len(site) == 1, site
+    assert (site[0] / DUMMY_WEIGHTS).is_file(), "package_data weights/*.safetensors not installed"
+
+
+def test_colcon_puts_every_executable_in_lib_pkg(colcon_ws):
+    ws, _ = colcon_ws
+    lib = ws / "install" / PKG / "lib" / PKG
+    found = sorted(p.name for p in lib.iterdir() if os.access(p, os.X_OK))
+    assert found == sorted(ROS_EXECUTABLES + COMMANDS)
+    assert not (ws / "install" / PKG / "bin").exists()
+
+
+def test_colcon_symlink_install(tmp_path):
+    """`colcon build --symlink-install` (setup.py develop) gives the same executables."""
+    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
+    assert colcon, "colcon not found: install the test extra (pip install -e .[test])"
+    _copy_source(tmp_path / "src" / PKG)
+    proc = _run([colcon, "--log-base", "log", "build", "--symlink-install", "--base-paths", "src",
+                 "--packages-select", PKG], cwd=tmp_path,
+                env=_clean_env(COLCON_HOME=str(tmp_path / "colcon_home")))
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    lib = tmp_path / "install" / PKG / "lib" / PKG
+    assert sorted(p.name for p in lib.iterdir()) == sorted(ROS_EXECUTABLES + COMMANDS)
+    proc = _run(["bash", "-c", 'source install/setup.bash && "$0" --help', str(lib / "map")],
+                cwd=tmp_path, env=_clean_env())
+    assert proc.returncode == 0 and "usage:" in proc.stdout.lower(), proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("name", ROS_EXECUTABLES)
+def test_ros_executable_help_after_sourcing(colcon_ws, name):
+    ws, _ = colcon_ws
+    exe = ws / "install" / PKG / "lib" / PKG / name
+    script = 'source install/setup.bash && "$0" --help'
+    proc = _run(["bash", "-c", script, str(exe)], cwd=ws, env=_clean_env())
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "usage:" in proc.stdout.lower(), proc.stdout
+
+
+def test_sourced_workspace_imports_installed_copy(colcon_ws):
+    ws, _ = colcon_ws
+    script = 'source install/setup.bash && "$0" -c "import acesel_ros; print(acesel_ros.__file__)"'
+    proc = _run(["bash", "-c", script, sys.executable], cwd=ws, env=_clean_env())
+    assert proc.returncode == 0, proc.stderr
+    assert Path(proc.stdout.strip()).is_relative_to(ws / "install" / PKG), proc.stdout
+
+
+def test_ament_index_finds_package_like_ros2_run(colcon_ws):
+    ws, _ = colcon_ws
+    prefix = ws / "install" / PKG
+    code = ("import os, sys\n"
+            "from ament_index_python.packages import get_package_prefix, "
+            "get_package_share_directory\n"
+            "p = get_package_prefix('acesel_ros')\n"
+            "print(p)\n"
+            "print(get_package_share_directory('acesel_ros'))\n"
+            "exe = os.path.join(p, 'lib', 'acesel_ros', 'localizer')\n"  # where `ros2 run` looks
+            "sys.exit(0 if os.access(exe, os.X_OK) else 3)\n")
+    proc = _run([sys.executable, "-c", code], env=_clean_env(AMENT_PREFIX_PATH=str(prefix)))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    got_prefix, got_share = proc.stdout.split()
+    assert Path(got_prefix) == prefix
+    assert Path(got_share) == prefix / "share" / PKG
+
+
+# --------------------------------------------------------------------------- pip
+
+
+def _pip_build_flags() -> list[str]:
+    """Build offline with this interpreter's setuptools when it can make wheels by itself."""
+    try:
+        import setuptools
+        major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
+        if (major, minor) >= (70, 1):
+            return ["--no-build-isolation", "--no-index"]
+    except Exception:  # noqa: BLE001 - fall back to an isolated build
+        pass
+    return []
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = _copy_source(tmp / "src")
+    proc = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", *_pip_build_flags(),
+                 "-w", str(tmp / "dist"), str(src)], env=_clean_env())
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    wheels = list((tmp / "dist").glob("acesel_ros-*.whl"))
+    assert len(wheels) == 1, wheels
+    return wheels[0]
+
+
+def _console_scripts(entry_points_txt: str) -> dict[str, str]:
+    scripts, section = {}, None
+    for line in entry_points_txt.splitlines():
+        line = line.strip()
+        if line.startswith("["):
+            section = line.strip("[]")
+        elif "=" in line and section == "console_scripts":
+            name, target = (s.strip() for s in line.split("=", 1))
+            scripts[name] = target
+    return scripts
+
+
+def test_wheel_declares_only_acesel_commands(wheel):
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        ep = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+        scripts = _console_scripts(zf.read(ep).decode())
+    assert scripts == {
+        "acesel-map": "acesel_ros.cli.map:main",
+        "acesel-localize": "acesel_ros.cli.localize:main",
+        "acesel-evaluate": "acesel_ros.cli.evaluate:main",
+        "acesel-pretrain": "acesel_ros.cli.pretrain:main",
+        "acesel-bench": "acesel_ros.cli.bench:main",
+        "acesel-export": "acesel_ros.cli.export:main",
+        "acesel-localizer": "acesel_ros.ros.localizer_node:main",
+    }
+    assert not [n for n in names if ".data/scripts/" in n or ".data/data/lib/" in n]
+    assert f"{PKG}/{DUMMY_WEIGHTS}" in names
+    data = {n.split(".data/data/", 1)[1] for n in names if ".data/data/" in n}
+    assert data == {"share/ament_index/resource_index/packages/acesel_ros",
+                    "share/acesel_ros/package.xml", "share/acesel_ros/config/localizer.yaml"}
+
+
+def test_wheel_metadata_pins_torch(wheel):
+    with zipfile.ZipFile(wheel) as zf:
+        meta = zf.read(next(n for n in zf.namelist() if n.endswith(".dist-info/METADATA")))
+    requires = re.findall(r"^Requires-Dist: (.+)$", meta.decode(), re.M)
+    torch = [r for r in requires if re.match(r"torch\b", r)]
+    assert torch == ["torch==2.13.0"], requires
+
+
+@pytest.mark.parametrize("mode", ["wheel", "editable"])
+def test_pip_install_puts_only_acesel_commands_in_bin(wheel, tmp_path, mode):
+    prefix = tmp_path / "prefix"
+    if mode == "wheel":
+        target = [str(wheel)]
+        flags = ["--no-index"]
+    else:
+        target = ["-e", str(_copy_source(tmp_path / "src"))]
+        flags = _pip_build_flags()
+    proc = _run([sys.executable, "-m", "pip", "install", "--no-deps", *flags,
+                 "--prefix", str(prefix), *target], env=_clean_env())
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    assert sorted(p.name for p in (prefix / "bin").iterdir()) == sorted(COMMANDS)
+    assert not (prefix / "lib" / PKG).exists()
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+def test_manifest_and_versions_agree():
+    root = ET.parse(ROOT / "package.xml").getroot()
+    assert root.get("format") == "3"
+    assert root.findtext("name") == PKG
+    assert root.findtext("export/build_type") == "ament_python"
+    exec_deps = {e.text for e in root.findall("exec_depend")}
+    assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "diagnostic_msgs", "std_msgs",
+            "python3-numpy", "python3-opencv"} <= exec_deps
+    init = (ROOT / PKG / "__init__.py").read_text()
+    version = re.search(r'^__version__ = "([^"]+)"', init, re.M).group(1)
+    assert root.findtext("version") == version
+    assert (ROOT / "resource" / PKG).is_file()
+
+
+def test_params_file_defaults():
+    import yaml  # PyYAML comes with rclpy
+    doc = yaml.safe_load((ROOT / "config" / "localizer.yaml").read_text())
+    params = doc["localizer"]["ros__parameters"]
+    assert params == {
+        "map_path": "", "encoder_path": "", "map_frame": "map", "min_inliers": 100,
+        "device": "auto", "max_rate_hz": 5.0, "publish_initialpose": False,
+        "image_height": 480, "base_frame": "",
+        "camera_to_base": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+    }
+    assert all(isinstance(v, float) for v in params["camera_to_base"])  # ROS double array
+    assert isinstance(params["max_rate_hz"], float)
