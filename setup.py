@@ -22,6 +22,7 @@ COMMANDS = [  # console scripts for every install
     "acesel-pretrain = acesel_ros.cli.pretrain:main",
     "acesel-bench = acesel_ros.cli.bench:main",
     "acesel-export = acesel_ros.cli.export:main",
+    "acesel-demo = acesel_ros.cli.demo:main",
     "acesel-localizer = acesel_ros.ros.localizer_node:main",
 ]
 ROS_EXECUTABLES = [  # `ros2 run acesel_ros NAME`; colcon builds only
@@ -40,11 +41,11 @@ REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xm
     "tqdm",
     "matplotlib",
     "scikit-image",
+    "poselib",
     "ros-jazzy-rclpy[fastrtps]",
     "ros-jazzy-common-interfaces",
 ]
 EXTRAS = {
-    "poselib": ["poselib"],
     # setuptools: >=70.1 builds wheels by itself (packaging tests), <80 for colcon-core.
     "test": ["pytest", "colcon-common-extensions", "setuptools>=70.1,<80"],
 }

@@ -88,7 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", default="poselib,opencv,opencv-ransac")
     ap.add_argument("--outliers", type=float, nargs="+", default=[0.5, 0.8, 0.9])
     ap.add_argument("--noise", type=float, nargs="+", default=[1.0, 2.0])
-    ap.add_argument("--set", action="append", default=[], help="SolverConfig field=value (repeatable)")
+    ap.add_argument("--set", action="append", default=[],
+                    help="SolverConfig field=value (repeatable)")
     args = ap.parse_args(argv)
     over = {}
     fields = {f.name: f.type for f in dataclasses.fields(SolverConfig)}
@@ -101,14 +102,16 @@ def main(argv=None) -> int:
     print("| backend | outliers | noise px | success | rot err deg | trans err cm "
           "| inliers found/true | CPU ms | wall ms |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    cfgs = {b: dataclasses.replace(SolverConfig(backend=b), **over) for b in args.backends.split(",")}
+    cfgs = {b: dataclasses.replace(SolverConfig(backend=b), **over)
+            for b in args.backends.split(",")}
     for cfg in cfgs.values():  # warm-up (imports, first-call allocations)
         solve_pose(*make_problem(np.random.default_rng(0), 0.5, 1.0)[:2], K, cfg)
     for ratio in args.outliers:
         for noise in args.noise:
             for b, r in run(cfgs, ratio, noise, args.trials).items():
                 print(f"| {b} | {ratio:.0%} | {noise:g} | {r['success']:.0%} | {r['rot_deg']:.3f} "
-                      f"| {r['trans_cm']:.2f} | {r['inl_ratio']:.3f} | {r['cpu']:.1f} | {r['wall']:.1f} |",
+                      f"| {r['trans_cm']:.2f} | {r['inl_ratio']:.3f} | {r['cpu']:.1f} "
+                      f"| {r['wall']:.1f} |",
                       flush=True)
     return 0
 

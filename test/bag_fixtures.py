@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from acesel_ros.core.geometry import make_pose, quat_to_rotmat, rotmat_to_quat
+from acesel_ros.core.geometry import make_pose, rotmat_to_quat
 
 T0_NS = 1_700_000_000_123_456_789  # a realistic epoch stamp (precision matters)
 OPTICAL_IN_LINK = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], dtype=np.float64)

@@ -267,3 +267,15 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         want = dict(declared, map_path="unused-by-the-fake.acesel", max_rate_hz=0.0)
         assert got == want
         assert all(d.description for d in described.descriptors)
+        # max_rate_hz may change at run time (validated); map_path is read-only
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        setp = client.node.create_client(SetParameters, f"{node_name}/set_parameters")
+        assert setp.wait_for_service(timeout_sec=10)
+        req = SetParameters.Request(parameters=[
+            Parameter("max_rate_hz", value=2.5).to_parameter_msg(),
+            Parameter("max_rate_hz", value=-1.0).to_parameter_msg(),
+            Parameter("map_path", value="other.acesel").to_parameter_msg()])
+        results = setp.call(req, timeout_sec=10).results
+        assert [r.successful for r in results] == [True, False, False], results
+        assert "max_rate_hz must be a number >= 0" in results[1].reason

@@ -17,10 +17,27 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = "acesel_ros"
 SOURCES = ["package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "config", PKG]
 ROS_EXECUTABLES = ["map", "localize", "evaluate", "localizer"]
-COMMANDS = ["acesel-map", "acesel-localize", "acesel-evaluate", "acesel-pretrain",
-            "acesel-bench", "acesel-export", "acesel-localizer"]
+# The contract's commands (more acesel-* commands may be added; no other names may be).
+COMMANDS = {
+    "acesel-map": "acesel_ros.cli.map:main",
+    "acesel-localize": "acesel_ros.cli.localize:main",
+    "acesel-evaluate": "acesel_ros.cli.evaluate:main",
+    "acesel-pretrain": "acesel_ros.cli.pretrain:main",
+    "acesel-bench": "acesel_ros.cli.bench:main",
+    "acesel-export": "acesel_ros.cli.export:main",
+    "acesel-localizer": "acesel_ros.ros.localizer_node:main",
+}
 DUMMY_WEIGHTS = "weights/zz_packaging_test.safetensors"  # proves package_data is installed
 TIMEOUT = 300
+
+
+def _split_names(names) -> tuple[set[str], set[str]]:
+    """(acesel-* commands, every other name); asserts the contract's commands are there."""
+    names = set(names)
+    commands = {n for n in names if n.startswith("acesel-")}
+    missing = set(COMMANDS) - commands
+    assert not missing, f"missing commands: {sorted(missing)}"
+    return commands, names - commands
 
 
 def _copy_source(dest: Path) -> Path:
@@ -88,8 +105,10 @@ def test_colcon_build_succeeds_without_implicit_installs(colcon_ws):
 def test_colcon_puts_every_executable_in_lib_pkg(colcon_ws):
     ws, _ = colcon_ws
     lib = ws / "install" / PKG / "lib" / PKG
-    found = sorted(p.name for p in lib.iterdir() if os.access(p, os.X_OK))
-    assert found == sorted(ROS_EXECUTABLES + COMMANDS)
+    found = [p.name for p in lib.iterdir() if os.access(p, os.X_OK)]
+    assert len(found) == len(list(lib.iterdir())), "non-executable file in lib/acesel_ros"
+    _, others = _split_names(found)
+    assert others == set(ROS_EXECUTABLES)
     assert not (ws / "install" / PKG / "bin").exists()
 
 
@@ -103,7 +122,8 @@ def test_colcon_symlink_install(tmp_path):
                 env=_clean_env(COLCON_HOME=str(tmp_path / "colcon_home")))
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     lib = tmp_path / "install" / PKG / "lib" / PKG
-    assert sorted(p.name for p in lib.iterdir()) == sorted(ROS_EXECUTABLES + COMMANDS)
+    _, others = _split_names(p.name for p in lib.iterdir())
+    assert others == set(ROS_EXECUTABLES)
     proc = _run(["bash", "-c", 'source install/setup.bash && "$0" --help', str(lib / "map")],
                 cwd=tmp_path, env=_clean_env())
     assert proc.returncode == 0 and "usage:" in proc.stdout.lower(), proc.stdout + proc.stderr
@@ -189,15 +209,9 @@ def test_wheel_declares_only_acesel_commands(wheel):
         names = zf.namelist()
         ep = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
         scripts = _console_scripts(zf.read(ep).decode())
-    assert scripts == {
-        "acesel-map": "acesel_ros.cli.map:main",
-        "acesel-localize": "acesel_ros.cli.localize:main",
-        "acesel-evaluate": "acesel_ros.cli.evaluate:main",
-        "acesel-pretrain": "acesel_ros.cli.pretrain:main",
-        "acesel-bench": "acesel_ros.cli.bench:main",
-        "acesel-export": "acesel_ros.cli.export:main",
-        "acesel-localizer": "acesel_ros.ros.localizer_node:main",
-    }
+    _, others = _split_names(scripts)
+    assert not others, f"pip would put these on PATH: {sorted(others)}"
+    assert {k: scripts[k] for k in COMMANDS} == COMMANDS
     assert not [n for n in names if ".data/scripts/" in n or ".data/data/lib/" in n]
     assert f"{PKG}/{DUMMY_WEIGHTS}" in names
     data = {n.split(".data/data/", 1)[1] for n in names if ".data/data/" in n}
@@ -225,7 +239,8 @@ def test_pip_install_puts_only_acesel_commands_in_bin(wheel, tmp_path, mode):
     proc = _run([sys.executable, "-m", "pip", "install", "--no-deps", *flags,
                  "--prefix", str(prefix), *target], env=_clean_env())
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
-    assert sorted(p.name for p in (prefix / "bin").iterdir()) == sorted(COMMANDS)
+    _, others = _split_names(p.name for p in (prefix / "bin").iterdir())
+    assert not others, f"pip put these on PATH: {sorted(others)}"
     assert not (prefix / "lib" / PKG).exists()
 
 

@@ -11,9 +11,9 @@ from acesel_ros.cli import bag_args, export
 from acesel_ros.core.errors import InputError
 from acesel_ros.data import ros_msgs
 from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.core.geometry import make_pose, rotmat_to_quat
 from acesel_ros.data.rosbag import BagSource, is_bag, read_bag_frames
-from bag_fixtures import OPTICAL_IN_LINK, T0_NS, axis_angle, tiny_scene, write_scene_bag
-from acesel_ros.core.geometry import make_pose
+from bag_fixtures import OPTICAL_IN_LINK, axis_angle, tiny_scene, write_scene_bag
 
 KINDS = ("sqlite3", "mcap", "ros1")
 IMG = "/camera/image_raw"
@@ -73,10 +73,11 @@ def test_tf_path_equals_topic_path_with_extrinsic(full_bag, scene):
     body, _ = read(path, pose_topic="/robot_pose")
     assert np.abs(body[1].pose - scene.body[1]).max() < 1e-6
     assert np.abs(body[1].pose - scene.cameras[1]).max() > 0.1
+    _, summ = read(path, tf_parent="map", tf_child="base_link")  # a body frame, no extrinsic
+    assert "use --tf-child camera_optical" in summ["warning"]
 
 
 def _wxyz(T):
-    from acesel_ros.core.geometry import rotmat_to_quat
     return list(rotmat_to_quat(T[:3, :3]))
 
 
@@ -314,3 +315,28 @@ def test_export_bad_input_is_one_line_exit_2(tmp_path, full_bag, capsys):
     assert rc == 2 and err.startswith("acesel-export: error: ") and "\n" not in err
     assert "/nope" in err and "/camera/image_raw (sensor_msgs/msg/Image)" in err
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def _msg(**kw):
+    from types import SimpleNamespace
+    return SimpleNamespace(**kw)
+
+
+def test_decode_big_endian_padded_and_compressed_depth():
+    rng = np.random.default_rng(1)
+    mm = rng.integers(1, 60000, (5, 7), dtype=np.uint16)
+    rows = mm.astype(">u2").view(np.uint8).reshape(5, 14)
+    data = np.concatenate([rows, np.full((5, 3), 9, np.uint8)], 1).reshape(-1)[:-3]  # last row unpadded
+    msg = _msg(encoding="16UC1", height=5, width=7, step=17, is_bigendian=1, data=data)
+    assert np.array_equal(ros_msgs.decode_depth(msg, "sensor_msgs/msg/Image", "t"),
+                          mm.astype(np.float32) * 0.001)
+    grey = _msg(encoding="mono16", height=5, width=7, step=17, is_bigendian=1, data=data)
+    assert np.array_equal(ros_msgs.decode_image(grey, "sensor_msgs/msg/Image", "t"),
+                          (mm / 257).astype(np.uint8))
+    png = cv2.imencode(".png", mm)[1].reshape(-1)
+    cd = _msg(format="16UC1; compressedDepth png", data=np.concatenate([np.zeros(12, np.uint8), png]))
+    assert np.array_equal(ros_msgs.decode_depth(cd, "sensor_msgs/msg/CompressedImage", "t"),
+                          mm.astype(np.float32) * 0.001)
+    with pytest.raises(InputError, match="does not fit 7x5 16UC1 with step 17"):
+        ros_msgs.decode_depth(_msg(encoding="16UC1", height=5, width=7, step=17, is_bigendian=0,
+                                   data=data[:50]), "sensor_msgs/msg/Image", "t")

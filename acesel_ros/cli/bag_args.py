@@ -29,7 +29,8 @@ def add_bag_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParse
                    help="camera optical frame (or a body frame with --camera-extrinsic)")
     g.add_argument("--camera-extrinsic", metavar="X,Y,Z,QW,QX,QY,QZ",
                    help="pose of the camera optical frame in the pose's (body) frame; "
-                        "quaternion w first; or 16 numbers of a row-major 4x4")
+                        "quaternion w first; or 16 numbers of a row-major 4x4 (write "
+                        "--camera-extrinsic=-0.1,... when the first number is negative)")
     g.add_argument("--depth-topic", metavar="T",
                    help="aligned depth images, 16UC1 millimetres or 32FC1 metres")
     g.add_argument("--max-gap", type=float, default=0.1, metavar="S",

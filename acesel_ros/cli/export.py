@@ -21,7 +21,9 @@ PROG = "acesel-export"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0].split(": ", 1)[1])
+    p = argparse.ArgumentParser(
+        prog=PROG, description="Write the frames a bag gives mapping (same flags as acesel-map) "
+                               "as an ACE-layout folder: rgb/, poses/, calibration/, depth/.")
     p.add_argument("bag", metavar="BAG", help="rosbag2 folder, .mcap/.db3 file or ROS 1 .bag")
     p.add_argument("--output", "-o", required=True, metavar="DIR", help="ACE-layout folder to write")
     p.add_argument("--force", action="store_true", help="replace DIR if it exists")

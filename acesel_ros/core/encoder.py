@@ -106,7 +106,7 @@ def save_encoder(model: nn.Module, path, extra: dict | None = None) -> None:
     """Write encoder weights as safetensors (atomic), with its architecture in the metadata."""
     from .mapfile import save_tensors
 
-    meta = {"arch": model.arch, **(extra or {})}
+    meta = {k: str(v) for k, v in {"arch": model.arch, **(extra or {})}.items()}
     save_tensors(path, {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, meta)
 
 

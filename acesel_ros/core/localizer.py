@@ -7,7 +7,7 @@ head and keeps the pose with the most inliers.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
@@ -62,9 +62,8 @@ class Localizer:
         self.meta = meta
         self.heads = [h.to(self.device) for h in _heads_from_tensors(tensors, meta, map_path)]
         self.image_height = int(image_height or meta["image_height"])
-        self.solver = solver or SolverConfig()
-        if min_inliers is not None:
-            self.solver.min_inliers = int(min_inliers)
+        self.solver = replace(solver or SolverConfig(),
+                              **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))
 
     @torch.no_grad()
     def predict(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], dict]:

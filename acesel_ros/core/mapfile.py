@@ -82,12 +82,16 @@ def save_tensors(path, tensors: dict[str, torch.Tensor],
     flat = {}
     for name, t in tensors.items():
         if not isinstance(name, str) or not isinstance(t, torch.Tensor):
-            raise TypeError(f"tensor {name!r}: expected a str name and a torch.Tensor, got {type(t).__name__}")
+            raise TypeError(f"tensor {name!r}: expected a str name and a torch.Tensor, "
+                            f"got {type(t).__name__}")
         flat[name] = t.detach().to("cpu", copy=True).contiguous()  # copies: no shared storage
     _write_atomic(Path(path), _st_save(flat, metadata))
 
 
-def _read(path, what: str, error: type[InputError]) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+Tensors = dict[str, torch.Tensor]
+
+
+def _read(path, what: str, error: type[InputError]) -> tuple[Tensors, dict[str, str]]:
     """Tensors and raw string metadata of a safetensors file, or `error` naming the file."""
     label = f"{what} {path}"
     try:
@@ -124,7 +128,7 @@ def _read(path, what: str, error: type[InputError]) -> tuple[dict[str, torch.Ten
     return tensors, meta
 
 
-def load_tensors(path, what: str = "weights file") -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+def load_tensors(path, what: str = "weights file") -> tuple[Tensors, dict[str, str]]:
     """(tensors, string metadata) of a safetensors file; InputError naming it if it is bad."""
     return _read(path, what, InputError)
 

@@ -36,6 +36,8 @@ import numpy as np
 from .errors import InputError
 from .geometry import invert, valid_intrinsics
 
+# poselib draws 3x the samples its confidence needs by default; 1x = OpenCV's meaning
+DYN_TRIALS_MULT = 1.0
 BACKENDS = ("auto", "poselib", "opencv", "opencv-ransac")
 
 
@@ -125,7 +127,8 @@ def pose_covariance(R_wc: np.ndarray, t_wc: np.ndarray, pts2d: np.ndarray, pts3d
     R_cw = R_wc.T
     c = -R_cw @ t_wc
     u = r + pts2d
-    du_dp = (K[None, :2, :] - u[:, :, None] * np.array([0.0, 0.0, 1.0])[None, None, :]) / z[:, None, None]
+    e3 = np.array([0.0, 0.0, 1.0])
+    du_dp = (K[None, :2, :] - u[:, :, None] * e3[None, None, :]) / z[:, None, None]
     d = pts3d - c                                           # X_i - c, world frame
     skew = np.zeros((n, 3, 3))
     skew[:, 0, 1], skew[:, 0, 2] = -d[:, 2], d[:, 1]
@@ -142,7 +145,8 @@ def pose_covariance(R_wc: np.ndarray, t_wc: np.ndarray, pts2d: np.ndarray, pts3d
 
 
 def _to_Rt(rvec, tvec) -> tuple[np.ndarray, np.ndarray]:
-    return cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3))[0], np.asarray(tvec, np.float64).reshape(3)
+    R = cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3))[0]
+    return R, np.asarray(tvec, np.float64).reshape(3)
 
 
 def _ransac_opencv(p2, p3, K, cfg: SolverConfig):
@@ -180,7 +184,8 @@ def _ransac_poselib(p2, p3, K, cfg: SolverConfig):
               "params": [float(fx), float(fy), float(cx), float(cy)]}
     ransac = {"max_reproj_error": float(cfg.threshold_px), "min_iterations": int(cfg.hypotheses),
               "max_iterations": int(max(cfg.max_iterations, cfg.hypotheses)),
-              "success_prob": float(cfg.confidence), "seed": int(cfg.seed)}
+              "success_prob": float(cfg.confidence), "seed": int(cfg.seed),
+              "dyn_num_trials_mult": float(DYN_TRIALS_MULT)}
     bundle = {} if cfg.refine else {"max_iterations": 0}
     pose, info = poselib.estimate_absolute_pose(p2, p3, camera, ransac, bundle)
     if info.get("num_inliers", 0) < 4:
@@ -222,7 +227,8 @@ def solve_pose(pts2d: np.ndarray, pts3d: np.ndarray, K: np.ndarray,
 
     sub = np.arange(len(idx))
     if cfg.max_points and len(idx) > cfg.max_points:
-        sub = np.sort(np.random.default_rng(cfg.seed).choice(len(idx), cfg.max_points, replace=False))
+        rng = np.random.default_rng(cfg.seed)
+        sub = np.sort(rng.choice(len(idx), cfg.max_points, replace=False))
     ransac = {"opencv": _ransac_opencv, "opencv-ransac": _ransac_opencv_classic,
               "poselib": _ransac_poselib}[resolve_backend(cfg.backend)]
     try:

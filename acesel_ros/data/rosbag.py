@@ -336,8 +336,8 @@ def _scan(reader, path: Path, src: BagSource, types: dict, progress: bool) -> _S
     s = _Scan()
     last: dict[int, tuple[int, int]] = {}  # conn id -> (log time, rank) of its last message
     checked: set[str] = set()
-    bar = tqdm(total=total, desc=f"reading {path.name}", unit="msg", disable=not progress,
-               leave=False)
+    bar = tqdm(total=total, desc=f"reading {path.name}", unit="msg", leave=False,
+               disable=None if progress else True)  # None: only on a terminal
     it = reader.messages(conns)
     while True:
         with _guard(path):

@@ -22,8 +22,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("encoder_path", "", "Encoder weights file; empty = the encoder the map names / the "
               "built-in one."),
     ParamSpec("map_frame", "map", "frame_id of the published poses (REP 105 map frame)."),
-    ParamSpec("min_inliers", 100, "RANSAC inlier count a pose needs to be published.",
-              runtime=True),
+    ParamSpec("min_inliers", 100, "RANSAC inlier count a pose needs to be published."),
     ParamSpec("device", "auto", "Inference device: auto, cpu or cuda."),
     ParamSpec("max_rate_hz", 5.0, "Most localizations per second; 0 = as fast as possible. "
               "The newest image is used, older ones are dropped.", runtime=True),
@@ -98,8 +97,6 @@ def _choice(name, v, choices) -> str:
 
 def check_runtime(name: str, value) -> Any:
     """Validate one runtime-changeable parameter; returns the coerced value or raises."""
-    if name == "min_inliers":
-        return _int(name, value)
     if name == "max_rate_hz":
         return _float(name, value)
     if name == "publish_initialpose":

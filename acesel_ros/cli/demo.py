@@ -1,0 +1,65 @@
+"""acesel-demo: the main job on an embedded default, end to end, on the CPU.
+
+Generates a textured synthetic room (textures held out from encoder pretraining), maps it
+with the default `cpu` preset and the paper's attention+edge sampling, localizes its query
+images with the shipped encoder, prints the accuracy table and writes the plots.
+Nothing is downloaded; no GPU is needed.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from .common import run_main
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="acesel-demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="demo_out", help="working folder (scene, map, plots, CSV)")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--train", type=int, default=120, help="mapping images")
+    p.add_argument("--test", type=int, default=30, help="query images")
+    p.add_argument("--height", type=int, default=480, help="rendered image height (4:3)")
+    p.add_argument("--preset", default="cpu")
+    p.add_argument("--sampling", default="attention_edge")
+    return p
+
+
+def _main(argv) -> int:
+    from . import evaluate, map as map_cli
+    from ..data.synthetic import generate_scene
+
+    args = build_parser().parse_args(argv)
+    out = Path(args.out)
+    scene = out / "scene"
+    t0 = time.time()
+    if not (scene / "train").is_dir():
+        tmp = out / "scene.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        print(f"[1/3] rendering a synthetic room: {args.train} mapping + {args.test} query images "
+              f"at {args.height} px ...")
+        generate_scene(tmp, seed=args.seed, n_train=args.train, n_test=args.test, height=args.height)
+        tmp.replace(scene)
+    else:
+        print(f"[1/3] reusing the scene in {scene}")
+    map_path = out / "scene.acesel"
+    print(f"[2/3] mapping with preset {args.preset}, sampling {args.sampling} ...")
+    rc = map_cli.main([str(scene), "--output", str(map_path), "--preset", args.preset,
+                       "--sampling", args.sampling, "--plots", str(out / "plots")])
+    if rc:
+        return rc
+    print("[3/3] localizing the queries ...")
+    rc = evaluate.main([str(scene), "--map", str(map_path), "--output", str(out / "queries_eval.csv")])
+    print(f"demo finished in {time.time() - t0:.0f} s; outputs in {out}/")
+    return rc
+
+
+def main(argv=None) -> int:
+    return run_main("acesel-demo", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

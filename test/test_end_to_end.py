@@ -1,0 +1,90 @@
+"""End to end through the commands (SPEC §3): generate a tiny scene, `acesel-map` it with the
+shipped encoder, `acesel-localize` and `acesel-evaluate` its queries, and check the files,
+exit codes and accuracy. The accuracy bound is one a broken loss, solver or pose convention
+would miss: a wrong convention puts cameras metres away, a broken loss gives no inliers."""
+import csv
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from acesel_ros.core.geometry import pose_error, quat_to_rotmat
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.data.synthetic import generate_scene
+
+COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")
+
+
+def cli(name, *args):
+    return subprocess.run([sys.executable, "-m", f"acesel_ros.cli.{name}", *map(str, args)],
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def mapped(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e")
+    scene = generate_scene(root / "scene", seed=11, n_train=60, n_test=12, height=240)
+    r = cli("map", scene, "--output", root / "scene.acesel", "--preset", "test", "--quiet")
+    assert r.returncode == 0, r.stderr
+    return root, scene, r
+
+
+def test_map_writes_map_and_plots(mapped):
+    root, _, r = mapped
+    assert (root / "scene.acesel").stat().st_size > 10_000
+    assert (root / "scene_plots" / "training_curve.png").is_file()
+    assert (root / "scene_plots" / "sampling_overlay.png").is_file()
+    assert "map:" in r.stdout
+
+
+def test_localize_csv_and_accuracy(mapped):
+    root, scene, _ = mapped
+    out = root / "poses.csv"
+    r = cli("localize", "--map", root / "scene.acesel", scene, "--output", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.reader(open(out)))
+    assert rows[0] == COLUMNS
+    truth = {f.name: f.pose for f in read_ace_folder(scene, "test")}
+    assert [row[0] for row in rows[1:]] == sorted(truth)
+    errs = []
+    for row in rows[1:]:
+        if row[1] == "0":
+            assert row[2:9] == [""] * 7
+            errs.append((math.inf, math.inf))
+            continue
+        q = np.array([float(v) for v in row[2:6]])
+        assert abs(np.linalg.norm(q) - 1) < 1e-6 and q[0] >= 0
+        T = np.eye(4)
+        T[:3, :3] = quat_to_rotmat(q)
+        T[:3, 3] = [float(v) for v in row[6:9]]
+        errs.append(pose_error(T, truth[row[0]]))
+        assert int(row[9]) >= 0 and float(row[10]) > 0
+    rot = np.median([e[0] for e in errs])
+    trans = np.median([e[1] for e in errs])
+    assert trans < 0.25 and rot < 5.0, f"median errors {trans:.3f} m, {rot:.2f} deg"
+
+
+def test_evaluate_table_csv_and_plot(mapped):
+    root, scene, _ = mapped
+    r = cli("evaluate", "--map", root / "scene.acesel", scene, "--output", root / "eval.csv", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "median translation error" in r.stdout and "within 10 cm / 10 deg" in r.stdout
+    head = open(root / "eval.csv").readline().strip().split(",")
+    assert head == COLUMNS + ["rot_err_deg", "trans_err_cm"]
+    assert (root / "eval.png").is_file()
+
+
+def test_bad_inputs_exit_2_with_one_line(mapped, tmp_path):
+    root, scene, _ = mapped
+    r = cli("map", tmp_path / "nowhere", "--output", tmp_path / "m.acesel")
+    assert r.returncode == 2 and "nowhere" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "m.acesel").exists()
+    bad = tmp_path / "bad.acesel"
+    bad.write_bytes(b"not a map at all")
+    r = cli("localize", "--map", bad, scene, "--output", tmp_path / "p.csv")
+    assert r.returncode == 2 and "bad.acesel" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "p.csv").exists()
+    r = cli("map", scene, "--output", tmp_path / "m.acesel", "--preset", "nope")
+    assert r.returncode == 2
