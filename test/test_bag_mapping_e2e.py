@@ -1,6 +1,7 @@
 """End to end: a synthetic scene recorded as a bag (mono8 images, camera info, /tf with a
 body frame, /tf_static extrinsic, 32FC1 depth) -> read_bag_frames -> train_map (preset
-"test") -> Localizer on the scene's test split, within a bound."""
+"test") -> Localizer on the scene's test split, within a bound. Slow: one mapping run (the
+scene and bound match test_end_to_end.py, so the bag path is held to the same standard)."""
 import numpy as np
 import pytest
 
@@ -42,7 +43,7 @@ def write_bag(path, frames, kind="mcap"):
 
 
 def test_map_from_bag_and_localize(tmp_path):
-    scene = generate_scene(tmp_path / "scene", seed=3, n_train=40, n_test=8, height=120)
+    scene = generate_scene(tmp_path / "scene", seed=11, n_train=60, n_test=12, height=240)
     truth = read_ace_folder(scene, split="train")
     bag = write_bag(tmp_path / "rec", truth)
 

@@ -110,19 +110,23 @@ def test_base_covariance_matches_monte_carlo():
     T_map_cam = make_pose(quat_to_rotmat([0.9, 0.1, -0.3, 0.2]), [1.0, -2.0, 0.5])
     L = rng.normal(size=(6, 6)) * 0.01
     cov = L @ L.T
-    samples = rng.multivariate_normal(np.zeros(6), cov, size=20000)
+    d = rng.multivariate_normal(np.zeros(6), cov, size=20000)
+    # camera perturbed: t += dt, R = exp([dtheta]) R (about the fixed map axes), batched
+    th = np.linalg.norm(d[:, 3:], axis=1)[:, None, None]
+    k = d[:, 3:] / th[:, 0]
+    Kx = np.zeros((len(d), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    Kx -= Kx.transpose(0, 2, 1)
+    dR = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
     T0 = camera_to_base_pose(T_map_cam, T_base_cam)
-    deltas = []
-    for d in samples:  # camera perturbed: t += dt, R = exp([dtheta]) R (fixed map axes)
-        th = np.linalg.norm(d[3:])
-        k = d[3:] / th
-        Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-        dR = np.eye(3) + math.sin(th) * Kx + (1 - math.cos(th)) * Kx @ Kx
-        Tp = make_pose(dR @ T_map_cam[:3, :3], T_map_cam[:3, 3] + d[:3])
-        Tb = camera_to_base_pose(Tp, T_base_cam)
-        E = Tb[:3, :3] @ T0[:3, :3].T  # small rotation about map axes
-        deltas.append(np.r_[Tb[:3, 3] - T0[:3, 3], [E[2, 1], E[0, 2], E[1, 0]]])
-    emp = np.cov(np.array(deltas).T)
+    Tp = np.tile(np.eye(4), (len(d), 1, 1))
+    Tp[:, :3, :3] = dR @ T_map_cam[:3, :3]
+    Tp[:, :3, 3] = T_map_cam[:3, 3] + d[:, :3]
+    Tb = Tp @ invert(T_base_cam)
+    E = Tb[:, :3, :3] @ T0[:3, :3].T  # small rotations about the map axes
+    deltas = np.concatenate([Tb[:, :3, 3] - T0[:3, 3],
+                             np.stack([E[:, 2, 1], E[:, 0, 2], E[:, 1, 0]], 1)], 1)
+    emp = np.cov(deltas.T)
     ana = camera_to_base_covariance(cov, T_map_cam, T_base_cam)
     assert np.abs(emp - ana).max() < 0.05 * np.abs(ana).max()
 

@@ -305,8 +305,18 @@ def run(argv=None, localizer_factory: Optional[LocalizerFactory] = None) -> int:
 
 
 def main(argv=None) -> int:
-    """Console script `acesel-localizer` / `ros2 run acesel_ros localizer`."""
-    return run(argv)
+    """Console script `acesel-localizer` / `ros2 run acesel_ros localizer`.
+
+    Run as a program (argv None), the process ends right after the clean shutdown, without
+    the interpreter's teardown: by then the node is destroyed and ROS is shut down, and
+    tearing torch down alone can take several seconds on a busy machine, which would break
+    "SIGINT -> exit within 5 s"."""
+    rc = run(argv)
+    if argv is None and "torch" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 
 if __name__ == "__main__":
