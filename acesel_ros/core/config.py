@@ -64,9 +64,9 @@ class MappingConfig:
 PRESETS = {
     "paper": {},
     "cpu": dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
-                epochs=6.0, max_iterations=500, head_width=256, attention_iterations=100),
-    "test": dict(image_height=240, buffer_size=60_000, samples_per_image=512, batch_size=2048,
-                 epochs=8.0, max_iterations=300, head_width=128, attention_iterations=30,
+                epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100),
+    "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
+                 epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,
                  attention_images=2),
 }
 
