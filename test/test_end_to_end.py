@@ -63,6 +63,8 @@ def test_localize_csv_and_accuracy(mapped):
         assert int(row[9]) >= 0 and float(row[10]) > 0
     rot = np.median([e[0] for e in errs])
     trans = np.median([e[1] for e in errs])
+    ok = sum(np.isfinite(e[1]) for e in errs)
+    print(f"\ne2e: {ok}/{len(errs)} localized, median {trans * 100:.1f} cm / {rot:.2f} deg")
     assert trans < 0.25 and rot < 5.0, f"median errors {trans:.3f} m, {rot:.2f} deg"
 
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -35,10 +34,11 @@ def _main(argv) -> int:
     cfg = preset(args.preset, heads=args.heads, seed=args.seed, device=args.device,
                  use_depth=not args.no_depth, sampling={"strategy": args.sampling})
     if is_bag(args.input):
-        from ..data.rosbag import read_bag_frames
+        from ..data.rosbag import format_summary, read_bag_frames
 
-        frames, bag_summary = read_bag_frames(bag_source_from_args(args.input, args))
-        print(f"bag: {json.dumps(bag_summary)}")
+        frames, bag_summary = read_bag_frames(bag_source_from_args(args.input, args),
+                                              progress=not args.quiet)
+        print(format_summary(bag_summary), file=sys.stderr)
     else:
         if bag_flags_given(args):
             from ..core.errors import InputError

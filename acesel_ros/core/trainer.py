@@ -140,6 +140,16 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
     return head, curve
 
 
+def overlay_frame(frames: list[PreparedFrame], config: MappingConfig) -> PreparedFrame:
+    """The mapping image shown in the sampling overlay: the one with the median edge density
+    among the first 30 (the first image alone may be a plain wall, showing nothing)."""
+    from .sampling import canny_pixels
+
+    cand = frames[:30]
+    density = [canny_pixels(f.grey, config.sampling).mean() for f in cand]
+    return cand[int(np.argsort(density)[len(density) // 2])]
+
+
 def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool = True,
               encoder_path=None, plots_dir=None) -> dict:
     """Train a map from posed frames and write it to `output` (atomically). Returns a summary."""
@@ -201,6 +211,6 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     summary["map_bytes"] = Path(output).stat().st_size
     if plots_dir is not None:
         plots.training_curves(curves, att_curve, Path(plots_dir) / "training_curve.png")
-        plots.sampling_overlays(prepared[0], encoder, att, config, device,
+        plots.sampling_overlays(overlay_frame(prepared, config), encoder, att, config, device,
                                 Path(plots_dir) / "sampling_overlay.png")
     return summary
