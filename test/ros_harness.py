@@ -66,7 +66,13 @@ class NodeProcess:
         return "\n".join(self.lines)
 
     def wait_log(self, text: str, timeout: float = 10.0) -> bool:
-        return wait_until(lambda: text in self.log, timeout)
+        """Until `text` is in the output; False on timeout or once the process has ended
+        without printing it."""
+        def seen_or_dead():
+            return text in self.log or (self.proc.poll() is not None
+                                        and not self._reader.is_alive())
+        wait_until(seen_or_dead, timeout)
+        return text in self.log
 
     def interrupt(self, timeout: float = 5.0):
         """SIGINT; returns (exit code or None if still running after timeout, seconds)."""

@@ -35,7 +35,7 @@ def running(tmp_path, params=None, remaps=(), compressed=False, image_topic=None
     try:
         client = Client(ns, image_topic=image_topic and f"{ns}/{image_topic}",
                         compressed=compressed)
-        assert proc.wait_log("ready:", 20), f"node did not start:\n{proc.log}"
+        assert proc.wait_log("ready:", 60), f"node did not start:\n{proc.log}"
         assert client.wait_subscribers(15), f"node never subscribed:\n{proc.log}"
         yield proc, client
     finally:

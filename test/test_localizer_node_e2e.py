@@ -3,6 +3,7 @@ map trained on a synthetic scene; this process publishes the scene's test images
 over DDS and scores the poses that come back. The map is trained once per module."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import time
@@ -33,12 +34,16 @@ MIN_LOCALIZED_FRACTION = 0.5
 
 @pytest.fixture(scope="module")
 def scene_map(tmp_path_factory):
-    """(map, test frames): a map trained once on a small synthetic scene."""
+    """(map, encoder, test frames): a map trained once on a small synthetic scene, with a
+    private copy of the shipped encoder (so a rebuild of the shipped file cannot split them)."""
     tmp = tmp_path_factory.mktemp("e2e")
+    encoder = tmp / "encoder.safetensors"
+    shutil.copyfile(DEFAULT_WEIGHTS, encoder)
     scene = generate_scene(tmp / "scene", seed=3, n_train=40, n_test=8, height=120)
     out = tmp / "scene.acesel"
-    trainer.train_map(read_ace_folder(scene, "train"), out, preset("test"), progress=False)
-    return out, read_ace_folder(scene, "test")
+    trainer.train_map(read_ace_folder(scene, "train"), out, preset("test"), progress=False,
+                      encoder_path=encoder)
+    return out, encoder, read_ace_folder(scene, "test")
 
 
 def _node(tmp_path, ns, *params):
@@ -51,10 +56,10 @@ def _node(tmp_path, ns, *params):
 
 @needs_encoder
 def test_real_node_localizes_the_synthetic_scene(scene_map, tmp_path):
-    map_path, frames = scene_map
+    map_path, encoder, frames = scene_map
     ns = unique_namespace()
-    proc = _node(tmp_path, ns, f"map_path:={map_path}", "map_frame:=scene_map",
-                 "image_height:=0", "max_rate_hz:=0.0", "device:=cpu")
+    proc = _node(tmp_path, ns, f"map_path:={map_path}", f"encoder_path:={encoder}",
+                 "map_frame:=scene_map", "image_height:=0", "max_rate_hz:=0.0", "device:=cpu")
     client = None
     try:
         assert proc.wait_log("ready:", 90), proc.log
