@@ -8,8 +8,9 @@ localizer:
     min_inliers: 100          # frames with fewer RANSAC inliers are not published
     device: auto              # auto | cpu | cuda
     max_rate_hz: 5.0          # images arriving faster are dropped (0 = no limit)
-    publish_initialpose: false  # also publish PoseWithCovarianceStamped on `initialpose`
-    image_height: 480         # height the network runs at (images are resized)
+    publish_initialpose: false  # also publish the first confident pose on /initialpose (transient local)
+    image_height: 0           # height the network runs at; 0 = the height the map was trained at
+    image_transport: raw      # raw: sensor_msgs/Image on `image`; compressed: `image/compressed`
     # Camera-to-base extrinsic: camera_to_base is the camera optical frame's pose in base_frame.
     # base_frame "" = publish the camera optical frame itself.
     base_frame: ""

@@ -252,9 +252,7 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
     for name, value in yaml_params.items():
         assert name in declared, f"{name} is in the yaml but not declared by the node"
         assert declared[name] == value and type(declared[name]) is type(value), name
-    # TODO(lead): image_transport belongs in config/localizer.yaml (and test_packaging);
-    # then this set becomes empty.
-    assert set(declared) - set(yaml_params) <= {"image_transport"}
+    assert set(declared) == set(yaml_params)
     # what the running node actually declares
     from rcl_interfaces.srv import DescribeParameters, GetParameters
     with running(tmp_path) as (proc, client):

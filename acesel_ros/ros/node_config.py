@@ -28,7 +28,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "The newest image is used, older ones are dropped.", runtime=True),
     ParamSpec("publish_initialpose", False, "Also publish the first confident pose to "
               "/initialpose (e.g. to initialise AMCL); set base_frame for that.", runtime=True),
-    ParamSpec("image_height", 480, "Height in pixels the model runs at (images are resized, K "
+    ParamSpec("image_height", 0, "Height in pixels the model runs at (images are resized, K "
               "scaled); 0 = the map's own."),
     ParamSpec("base_frame", "", "If set, publish the pose of this frame (e.g. base_link) "
               "instead of the camera optical frame, using camera_to_base."),
