@@ -181,3 +181,26 @@ def test_kmeans_separates_two_clusters():
     centres, labels = kmeans(pts, 2, rng)
     assert sorted(np.bincount(labels).tolist()) == [20, 30]
     assert np.allclose(sorted(centres[:, 0]), [0, 10], atol=0.2)
+
+
+def test_ensemble_of_two_heads_end_to_end(tmp_path):
+    """--heads 2: frames split by k-means on camera positions, one head each, both stored,
+    and the localizer tries both and reports which one won."""
+    from acesel_ros.core import mapfile
+    from acesel_ros.core.localizer import Localizer
+    from acesel_ros.core.trainer import train_map
+    from acesel_ros.data.ace_layout import read_ace_folder
+    from acesel_ros.data.synthetic import generate_scene
+
+    scene = generate_scene(tmp_path / "s", seed=5, n_train=24, n_test=2, height=120)
+    cfg = preset("test", heads=2, image_height=120, buffer_size=8000, max_iterations=40,
+                 attention_iterations=5)
+    summary = train_map(read_ace_folder(scene, "train"), tmp_path / "m.acesel", cfg, progress=False)
+    assert len(summary["heads"]) == 2 and sum(h["frames"] for h in summary["heads"]) == 24
+    assert all(h["frames"] > 0 for h in summary["heads"])
+    tensors, meta = mapfile.load_map(tmp_path / "m.acesel")
+    assert meta["num_heads"] == 2 and len(meta["cluster_centres"]) == 2
+    assert {k.split(".")[0] for k in tensors} == {"attention", "head0", "head1"}
+    loc = Localizer(tmp_path / "m.acesel", min_inliers=4)
+    f = read_ace_folder(scene, "test")[0]
+    assert loc.localize(f.load_image(), f.K).head in (0, 1)
