@@ -122,8 +122,10 @@ def test_parse_config_defaults_and_coercion():
     cfg = parse_config({"map_path": "m.acesel"})
     assert cfg.map_frame == "map" and cfg.min_inliers == 100 and cfg.device == "auto"
     assert cfg.max_rate_hz == 5.0 and cfg.publish_initialpose is False
-    assert cfg.image_height == 480 and cfg.encoder_path is None and cfg.base_frame == ""
+    # image_height 0 (the default) = run at the height the map was trained at
+    assert cfg.image_height is None and cfg.encoder_path is None and cfg.base_frame == ""
     assert cfg.camera_to_base == (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    assert parse_config({"map_path": "m", "image_height": 360}).image_height == 360
     cfg = parse_config({"map_path": 2024, "max_rate_hz": 10, "image_height": 0,
                         "camera_to_base": [0, 0, 1, 1, 0, 0, 0], "publish_initialpose": "true"})
     assert cfg.map_path == "2024" and cfg.max_rate_hz == 10.0 and cfg.image_height is None
