@@ -26,6 +26,7 @@ import torch.nn.functional as F
 
 from ..core.encoder import FastEncoder, normalise_grey, resolve_device, save_encoder
 from ..core.errors import InputError
+from ..core.plots import save_figure
 from ..data.pairs import correspondences, load_or_render, photometric_augment
 
 VAL_SEED0 = 100_000
@@ -122,10 +123,8 @@ def plot_curve(log_path: Path, png: Path):
     for a in ax:
         a.set_xlabel("step")
     fig.tight_layout()
-    tmp = png.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    save_figure(fig, png)
     plt.close(fig)
-    tmp.replace(png)
 
 
 def main(argv=None) -> int:

@@ -73,10 +73,12 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
             feats = encode(encoder, img, device)
             c, hf, wf = feats.shape
             centres = feature_centres(hf, wf).numpy()
-            ci = np.clip(centres.astype(int), 0, None)
-            valid = valid_px[np.minimum(ci[..., 1], img.shape[0] - 1), np.minimum(ci[..., 0], img.shape[1] - 1)]
-            valid &= cv2.erode(valid_px.astype(np.uint8), np.ones((5, 5), np.uint8))[
-                np.minimum(ci[..., 1], img.shape[0] - 1), np.minimum(ci[..., 0], img.shape[1] - 1)] > 0
+            # a cell is valid when its centre pixel lies inside the warped image, at least 2 px
+            # from its edge (the eroded mask is a subset of the mask itself)
+            inner = cv2.erode(valid_px.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+            yi = np.minimum(centres[..., 1].astype(int), img.shape[0] - 1)
+            xi = np.minimum(centres[..., 0].astype(int), img.shape[1] - 1)
+            valid = inner[yi, xi]
             scores = None
             if "attention" in cfg.sampling.strategy:
                 with torch.no_grad():

@@ -16,7 +16,8 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path):
+def save_figure(fig, path) -> None:
+    """Write a matplotlib figure as PNG atomically (temp file + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.png")
@@ -38,7 +39,7 @@ def training_curves(head_curves: list, attention_curve: list, path) -> None:
         ax[2].plot(attention_curve)
         ax[2].set(title="attention warm-up: mean cell loss", xlabel="iteration", yscale="log")
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -74,7 +75,7 @@ def sampling_overlays(pf, encoder, attention, cfg, device, path) -> None:
                     + (" (untrained attention)" if attention is None and "attention" in name else ""))
         a.axis("off")
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -93,5 +94,5 @@ def trajectory(gt: np.ndarray, est: np.ndarray, ok: np.ndarray, path, title: str
         a.legend()
     fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
