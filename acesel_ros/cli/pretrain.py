@@ -50,6 +50,12 @@ def parse_args(argv):
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
     p.add_argument("--export", default="", help="write the final weights here (safetensors)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--textures", default="skimage", choices=["skimage", "packages"],
+                   help="photographs of the training rooms: scikit-image's pretraining pool, or that "
+                        "plus the Debian packages' images (scripts/install_textures.sh)")
+    p.add_argument("--init", default="",
+                   help="start from these encoder weights (safetensors) with a fresh schedule, "
+                        "instead of a random init (ignored when OUT/ckpt.pt exists)")
     return p.parse_args(argv)
 
 
@@ -58,7 +64,7 @@ def sample_pair(scene: dict, rng: np.random.Generator, n: int):
     for _ in range(20):
         a, b = rng.choice(nv, 2, replace=False)
         cells, pix = correspondences(scene, a, b, n, rng)
-        if len(cells) >= 48:
+        if len(cells) >= min(48, n):
             return a, b, cells, pix
     return None
 
@@ -91,6 +97,8 @@ def batch_loss(model, scenes, rng, args, device, augment=True):
             ia, ib = photometric_augment(ia, rng), photometric_augment(ib, rng)
         imgs += [ia, ib]
         metas.append((torch.from_numpy(cells).long().to(device), torch.from_numpy(pix).to(device)))
+    if not metas:
+        return None
     x = normalise_grey(torch.from_numpy(np.stack(imgs))[:, None].to(device))
     feats = model(x)
     losses, accs = [], []
@@ -127,6 +135,13 @@ def plot_curve(log_path: Path, png: Path):
     plt.close(fig)
 
 
+def card(args, step: int, t0: float) -> dict:
+    """Metadata stored with exported weights (what made them)."""
+    return {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
+            "objective": "dense InfoNCE on rendered correspondences", "textures": args.textures,
+            "init": Path(args.init).name if args.init else "random", "rooms": args.scenes}
+
+
 def main(argv=None) -> int:
     try:
         args = parse_args(argv)
@@ -146,7 +161,24 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "cache"
     torch.manual_seed(args.seed)
+    pool = "pretrain" if args.textures == "skimage" else "packages"
+    if pool == "packages":
+        from ..data.texture_packages import PACKAGES, available
+
+        if not available():
+            raise InputError("--textures packages: no images found under /usr/share/backgrounds, "
+                             "/usr/share/wallpapers or /usr/share/games/openarena; install "
+                             f"{', '.join(PACKAGES)} (scripts/install_textures.sh)")
+        print(f"textures: {len(available())} package images + scikit-image's pretraining pool")
     model = FastEncoder().to(device)
+    if args.init and not (out / "ckpt.pt").is_file():
+        from ..core.encoder import load_encoder
+
+        init = load_encoder(args.init, "cpu")[0]
+        if not isinstance(init, FastEncoder):
+            raise InputError(f"--init {args.init}: not a FastEncoder ({type(init).__name__})")
+        model.load_state_dict(init.state_dict())
+        print(f"initialised from {args.init}")
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     step, wall = 0, 0.0
     ckpt = out / "ckpt.pt"
@@ -170,20 +202,29 @@ def run(args) -> int:
     run_start = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="pretrain", unit="step")
     run_loss, run_acc = [], []
+    misses = 0
     while step < args.steps:
         if args.minutes and time.time() - run_start > args.minutes * 60:
             break
         # grow the scene pool by one room per step until full, then reuse the cache
         if len(scenes) < args.scenes:
             sid = len(scenes)
-            scenes[sid] = load_or_render(cache, sid, args.views, args.height, args.width, "pretrain")
+            scenes[sid] = load_or_render(cache, sid, args.views, args.height, args.width, pool)
         chosen = [scenes[int(i)] for i in rng.choice(len(scenes), args.pairs, replace=True)]
         lr = args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, step / args.steps)))
         lr *= min(1.0, (step + 1) / 200)  # warm-up
         for g in opt.param_groups:
             g["lr"] = lr
         model.train()
-        loss, acc = batch_loss(model, chosen, rng, args, device)
+        got = batch_loss(model, chosen, rng, args, device)
+        if got is None:  # no pair of these rooms overlapped enough: draw other rooms
+            misses += 1
+            if misses > 50:
+                raise InputError("no view pair with min(48, --points) correspondences in 50 draws; "
+                                 "raise --height/--width or --views")
+            continue
+        misses = 0
+        loss, acc = got
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -197,8 +238,9 @@ def run(args) -> int:
             model.eval()
             with torch.no_grad():
                 vrng = np.random.default_rng(12345)
-                vl, va = zip(*[batch_loss(model, val_scenes, vrng, args, device, augment=False)
-                               for _ in range(2)])
+                vals = [batch_loss(model, val_scenes, vrng, args, device, augment=False) for _ in range(2)]
+                vl, va = zip(*[v for v in vals if v is not None]) if any(vals) else \
+                    ([torch.tensor(float("nan"))], [torch.tensor(float("nan"))])
             writer.writerow([step, f"{np.mean(run_loss):.4f}", f"{np.mean(run_acc):.4f}",
                              f"{torch.stack(vl).mean():.4f}", f"{torch.stack(va).mean():.4f}",
                              f"{(time.time() - t0) / 60:.2f}"])
@@ -208,18 +250,14 @@ def run(args) -> int:
             torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step,
                         "wall": time.time() - t0}, tmp)
             tmp.replace(ckpt)
-            save_encoder(model.cpu(), out / "encoder_latest.safetensors",
-                         {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
-                          "objective": "dense InfoNCE on rendered correspondences"})
+            save_encoder(model.cpu(), out / "encoder_latest.safetensors", card(args, step, t0))
             model.to(device)
             plot_curve(log_path, out / "curve.png")
     bar.close()
     logf.close()
     model.eval()
     if args.export:
-        save_encoder(model.cpu(), args.export,
-                     {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
-                      "objective": "dense InfoNCE on rendered correspondences"})
+        save_encoder(model.cpu(), args.export, card(args, step, t0))
     print(f"pretrain: {step} steps, {(time.time() - t0) / 60:.1f} min in all; log {log_path}")
     return 0
 

@@ -77,11 +77,26 @@ def procedural(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     return (t - t.min()) / max(1e-6, float(t.max() - t.min()))
 
 
+POOLS = ("pretrain", "held_out", "packages")
+
+
 def texture(rng: np.random.Generator, pool: str = "pretrain") -> np.ndarray:
-    """A random texture: a photograph from `pool` ("pretrain" or "held_out") or procedural."""
-    photos = PRETRAIN_PHOTOS if pool == "pretrain" else HELD_OUT_PHOTOS
+    """A random texture: a photograph from `pool` or procedural.
+
+    Pools: "pretrain" (PRETRAIN_PHOTOS), "held_out" (HELD_OUT_PHOTOS, for every evaluation
+    scene) and "packages" (the Debian packages' images of texture_packages.py, else
+    PRETRAIN_PHOTOS; pretraining only)."""
+    if pool not in POOLS:
+        raise ValueError(f"unknown texture pool {pool!r} (choose from {', '.join(POOLS)})")
+    photos = HELD_OUT_PHOTOS if pool == "held_out" else PRETRAIN_PHOTOS
     if rng.random() < 0.6:
-        img = photo(photos[int(rng.integers(0, len(photos)))])
+        img = None
+        if pool == "packages" and rng.random() < 0.85:
+            from .texture_packages import package_photo
+
+            img = package_photo(rng)
+        if img is None:
+            img = photo(photos[int(rng.integers(0, len(photos)))])
         if rng.random() < 0.5:
             img = img[:, ::-1]
         return np.ascontiguousarray(img)
