@@ -26,7 +26,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.frames import Frame
 from .render import Lighting, Quad, render
-from .synthetic import RoomSpec, build_room, default_K, look_pose, loop_trajectory, random_lighting
+from .synthetic import RoomSpec, default_K, look_pose, random_lighting, room_and_loops
 from .textures import procedural, texture
 
 POOL = "held_out"  # scenes are textured from photographs the encoder never saw in pretraining
@@ -130,10 +130,7 @@ def facade_texture(rng, width_m: float, height_m: float, px_per_m: int = 40) -> 
 
 def _room_plain(rng, n_train, n_test, K, height, width) -> SceneDef:
     spec = RoomSpec(size=(6.0, 5.0, 3.0), n_boxes=4, n_posters=10, plain_fraction=0.85, pool=POOL)
-    quads = build_room(rng, spec)
-    train = loop_trajectory(rng, n_train, spec.size, radius=1.0, height=1.5)
-    test = loop_trajectory(rng, n_test, spec.size, radius=0.8, height=1.35,
-                           phase=np.pi / max(1, n_test), look_offset=0.1)
+    quads, train, test = room_and_loops(rng, spec, n_train, n_test)
     return SceneDef("room_plain", 0, quads, K, height, width, train, test,
                     info={"room_m": list(spec.size), "plain_fraction": spec.plain_fraction})
 
@@ -250,10 +247,7 @@ def _pedestrians(rng, pose: np.ndarray, room: tuple[float, float, float]) -> lis
 
 def _lighting_occluders(rng, n_train, n_test, K, height, width) -> SceneDef:
     spec = RoomSpec(size=(8.0, 6.0, 3.0), n_boxes=6, n_posters=8, plain_fraction=0.25, pool=POOL)
-    quads = build_room(rng, spec)
-    train = loop_trajectory(rng, n_train, spec.size, radius=1.2, height=1.5)
-    test = loop_trajectory(rng, n_test, spec.size, radius=1.0, height=1.4,
-                           phase=np.pi / max(1, n_test), look_offset=0.1)
+    quads, train, test = room_and_loops(rng, spec, n_train, n_test, (1.2, 1.5), (1.0, 1.4))
     lights = []
     for _ in test:  # "evening": darker, from another side, with per-frame variation
         lt = random_lighting(rng, strength=0.5)

@@ -141,6 +141,19 @@ def random_lighting(rng: np.random.Generator, strength: float = 1.0) -> Lighting
                     gamma=float(np.clip(1.0 + strength * rng.normal(0, 0.15), 0.7, 1.4)))
 
 
+def room_and_loops(rng: np.random.Generator, spec: RoomSpec, n_train: int, n_test: int,
+                   train_loop: tuple[float, float] = (1.0, 1.5),
+                   test_loop: tuple[float, float] = (0.8, 1.35)):
+    """A room and two camera loops in it, (radius, height) each: mapping frames on one, queries
+    on the other, half a step out of phase and looking 0.1 rad off, so queries are new viewpoints
+    of mapped surfaces. Returns (quads, train poses, test poses); draws from rng in that order."""
+    quads = build_room(rng, spec)
+    train = loop_trajectory(rng, n_train, spec.size, radius=train_loop[0], height=train_loop[1])
+    test = loop_trajectory(rng, n_test, spec.size, radius=test_loop[0], height=test_loop[1],
+                           phase=np.pi / max(1, n_test), look_offset=0.1)
+    return quads, train, test
+
+
 def generate_scene(out_dir, seed: int = 0, n_train: int = 80, n_test: int = 20, height: int = 480,
                    width: int | None = None, spec: RoomSpec | None = None,
                    lighting_change: float = 0.0) -> Path:
@@ -156,10 +169,7 @@ def generate_scene(out_dir, seed: int = 0, n_train: int = 80, n_test: int = 20, 
     spec = spec or RoomSpec()
     width = width or int(round(height * 4 / 3))
     K = default_K(height, width)
-    quads = build_room(rng, spec)
-    train = loop_trajectory(rng, n_train, spec.size, radius=1.0, height=1.5)
-    test = loop_trajectory(rng, n_test, spec.size, radius=0.8, height=1.35,
-                           phase=np.pi / max(1, n_test), look_offset=0.1)
+    quads, train, test = room_and_loops(rng, spec, n_train, n_test)
     out = Path(out_dir)
     lights = [random_lighting(rng, lighting_change) for _ in test] if lighting_change > 0 else None
     write_ace_folder(render_frames(quads, train, K, height, width, "map_"), out / "train")
