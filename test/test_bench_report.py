@@ -4,12 +4,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from acesel_ros.cli import bench
 from acesel_ros.cli import bench_report as rep
+from acesel_ros.core.errors import InputError
 
 
 def _row(family, strategy, seed, trans, pct, experiment="strategies", **kw):
@@ -118,6 +120,29 @@ def test_plan_counts_and_shared_runs():
     assert {r["preset"] for r in runs} == {"cpu"}
     # K=1 on large and (sigma 0.3, gamma 7) on room_plain are the strategies runs: trained once
     assert len({bench.run_key(r) for r in runs}) == len(runs) - 3 - 3
+
+
+def test_plan_encoders_experiment(tmp_path):
+    a, b = tmp_path / "enc_a.safetensors", tmp_path / "enc_b.safetensors"
+    a.write_bytes(b"x")
+    b.write_bytes(b"y")
+    args = _args("--encoders", f"{a},{b}", "--encoder-families", "room_plain,facade", "--seeds", "0,1")
+    runs = bench.plan(args)
+    assert len(runs) == 2 * 2 * 2 and {r["experiment"] for r in runs} == {"encoders"}
+    assert {r["strategy"] for r in runs} == {"attention_edge"}
+    keys = {bench.run_key(r) for r in runs}
+    assert len(keys) == 8 and any(k.endswith("_enc_b_seed1") for k in keys)
+    # the same configuration without an own encoder is another run
+    assert bench.run_key({**runs[0], "encoder": None}) not in keys
+    rows = [{**r, "encoder": Path(r["encoder"]).name, "pct_5cm5deg": 10.0 * (r["encoder"] == str(b)),
+             "pct_50cm5deg": 50.0} for r in runs]
+    md, _ = bench.report(rows, args)
+    assert "### Encoders at equal mapping budget (attention_edge)" in md
+    assert "| room_plain | enc_b.safetensors |" in md
+    lines = bench.summary_lines(rows)
+    assert "encoders on room_plain (pct_5cm5deg): enc_a.safetensors 0.0 ± 0.0, enc_b.safetensors 10.0 ± 0.0" in lines
+    with pytest.raises(InputError, match="encoder weights file not found"):
+        bench.plan(_args("--encoders", str(tmp_path / "missing.safetensors")))
 
 
 def test_report_and_summary_on_fake_rows():

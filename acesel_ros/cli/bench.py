@@ -63,6 +63,11 @@ def build_parser():
                      help="override the preset's head iterations (smoke runs only; same for every run)")
     fam.add_argument("--buffer", type=int, default=None,
                      help="override the preset's buffer size (smoke runs only; same for every run)")
+    fam.add_argument("--encoders", default=None, metavar="FILES",
+                     help="also compare these encoder weight files (comma list) at equal mapping budget "
+                          "on --encoder-families with --encoder-strategy")
+    fam.add_argument("--encoder-families", default="room_plain,lighting_occluders")
+    fam.add_argument("--encoder-strategy", default="attention_edge")
     fam.add_argument("--fresh", action="store_true", help="retrain runs already in --out/runs")
     fam.add_argument("--quiet", action="store_true", help="no per-run training progress bars")
     return p
@@ -160,15 +165,18 @@ def plan(args) -> list[dict]:
     base = SamplingConfig()
     runs = []
 
-    def add(experiment, family, strategy, heads=1, sigma=base.sigma, gamma=base.gamma_px):
+    def add(experiment, family, strategy, heads=1, sigma=base.sigma, gamma=base.gamma_px, encoder=None):
         if family not in FAMILIES:
             raise InputError(f"unknown scene family {family!r} (choose from {', '.join(FAMILIES)})")
         if strategy not in STRATEGIES:
             raise InputError(f"--strategies: unknown strategy {strategy!r} "
                              f"(choose from {', '.join(STRATEGIES)})")
         for seed in seeds:
-            runs.append({"experiment": experiment, "family": family, "strategy": strategy, "heads": heads,
-                         "sigma": float(sigma), "gamma": float(gamma), "preset": pname, "seed": seed})
+            run = {"experiment": experiment, "family": family, "strategy": strategy, "heads": heads,
+                   "sigma": float(sigma), "gamma": float(gamma), "preset": pname, "seed": seed}
+            if encoder:
+                run["encoder"] = encoder
+            runs.append(run)
 
     if args.families:
         for fam in _list(args.families, "families"):
@@ -183,14 +191,22 @@ def plan(args) -> list[dict]:
                 if not 0 < s <= 1 or g < 0:
                     raise InputError(f"--sigmas/--gammas: sigma must be in (0, 1], gamma >= 0 (got {s}, {g})")
                 add("sigma_gamma", args.sigma_gamma, "attention_edge", sigma=s, gamma=g)
+    if args.encoders:
+        for enc in _list(args.encoders, "encoders"):
+            if not Path(enc).is_file():
+                raise InputError(f"--encoders: {enc}: encoder weights file not found")
+            for fam in _list(args.encoder_families, "encoder-families"):
+                add("encoders", fam, args.encoder_strategy, encoder=enc)
     return runs
 
 
 def run_key(run: dict) -> str:
     """File-safe identity of a run; the experiment is not part of it, so a configuration
-    shared by two experiments (e.g. K=1 on `large`) is trained once."""
+    shared by two experiments (e.g. K=1 on `large`) is trained once. A run with its own
+    encoder (the encoders experiment) carries that file's name."""
+    enc = f"_{Path(run['encoder']).stem}" if run.get("encoder") else ""
     return (f"{run['family']}_{run['strategy']}_k{run['heads']}_s{run['sigma']:g}_g{run['gamma']:g}"
-            f"_{run['preset']}_seed{run['seed']}")
+            f"_{run['preset']}{enc}_seed{run['seed']}")
 
 
 def ensure_scene(root: Path, family: str, seed: int, n_train, n_test, height: int) -> Path:
@@ -239,13 +255,15 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
                                                "gamma_px": run["gamma"]}, **overrides(args))
     map_path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    s = train_map(train, map_path, cfg, progress=not args.quiet, encoder_path=args.encoder)
+    encoder = run.get("encoder") or args.encoder
+    s = train_map(train, map_path, cfg, progress=not args.quiet, encoder_path=encoder)
     map_s = time.time() - t0
-    loc = Localizer(map_path, encoder_path=args.encoder, device=args.device)
+    loc = Localizer(map_path, encoder_path=encoder, device=args.device)
     rows, _, acc = evaluate(loc, test, progress=False)
     stage = {k: float(np.median([r["timings"].get(k, np.nan) for r in rows]))
              for k in ("encoder_ms", "head_ms", "ransac_ms")}
-    return {**run, "scene": scene.name, "depth": bool(s["with_depth"]), "frames_train": len(train),
+    label = {"encoder": Path(run["encoder"]).name} if run.get("encoder") else {}
+    return {**run, **label, "scene": scene.name, "depth": bool(s["with_depth"]), "frames_train": len(train),
             "frames_test": acc["frames"], "iterations": cfg.max_iterations, "buffer": s["buffer"],
             "map_s": round(map_s, 1), "map_mb": round(s["map_bytes"] / 1e6, 3),
             "localized_pct": round(100.0 * acc["localized"] / max(1, acc["frames"]), 1),
@@ -284,6 +302,10 @@ def report(rows: list[dict], args) -> tuple[str, list[dict]]:
     if ens:
         parts.append(f"### Ensemble on `large` ({args.ensemble_strategy}): K heads\n\n"
                      + rep.group_table(ens, ["family", "heads"], cols))
+    enc = [a for a in aggs if a["experiment"] == "encoders"]
+    if enc:
+        parts.append(f"### Encoders at equal mapping budget ({args.encoder_strategy})\n\n"
+                     + rep.group_table(enc, ["family", "encoder"], cols, headline, "family"))
     sg = [a for a in aggs if a["experiment"] == "sigma_gamma"]
     if sg:
         fam = sg[0]["family"]
@@ -313,6 +335,10 @@ def write_outputs(rows: list[dict], args, plots: bool) -> tuple[str, list[str]]:
         if ens:
             rep.bar_plot(ens, out / "ensemble.png", "family", "heads", title="ensemble on large")
             pngs.append("ensemble.png")
+        enc = [a for a in aggs if a["experiment"] == "encoders"]
+        if enc:
+            rep.bar_plot(enc, out / "encoders.png", "family", "encoder", title="encoders (mean ± std over seeds)")
+            pngs.append("encoders.png")
         sg = [a for a in aggs if a["experiment"] == "sigma_gamma"]
         if sg:
             rep.line_plot(sg, out / "sigma_gamma.png", "sigma", "gamma",
@@ -347,6 +373,11 @@ def summary_lines(rows: list[dict]) -> list[str]:
         lines.append("ensemble on large: " + " vs ".join(f"K={k} {m} {rep.cell(a, m)}, median "
                                                           f"{rep.cell(a, 'med_trans_cm')} cm"
                                                           for k, a in sorted(ens.items(), reverse=True)))
+    enc = [a for a in every if a["experiment"] == "encoders"]
+    for fam in dict.fromkeys(a["family"] for a in enc):
+        m = FAMILIES[fam].headline
+        lines.append(f"encoders on {fam} ({m}): " + ", ".join(f"{a['encoder']} {rep.cell(a, m)}"
+                                                            for a in enc if a["family"] == fam))
     sg = [a for a in every if a["experiment"] == "sigma_gamma"]
     if sg:
         m = FAMILIES[sg[0]["family"]].headline
@@ -376,7 +407,13 @@ def families_mode(args) -> int:
           f"iterations (attention strategies)", flush=True)
     from ..core.encoder import load_encoder
 
-    encoder_sha = load_encoder(args.encoder, "cpu")[1]  # cached runs are only reused for this encoder
+    shas: dict = {}
+
+    def sha_of(path) -> str:  # cached runs are only reused for the same encoder weights
+        if path not in shas:
+            shas[path] = load_encoder(path, "cpu")[1]
+        return shas[path]
+
     scenes: dict[str, Path] = {}
     done: dict[str, dict] = {}
     rows, spent, trained = [], 0.0, 0
@@ -386,8 +423,10 @@ def families_mode(args) -> int:
         if fam not in scenes:
             scenes[fam] = ensure_scene(out / "scenes", fam, args.scene_seed, args.train, args.test,
                                        args.height)
-        params = {**{k: v for k, v in run.items() if k != "experiment"}, "scene": scenes[fam].name,
-                  "overrides": overrides(args), "encoder": encoder_sha, "no_depth": args.no_depth}
+        encoder_sha = sha_of(run.get("encoder") or args.encoder)
+        params = {**{k: v for k, v in run.items() if k not in ("experiment", "encoder")},
+                  "scene": scenes[fam].name, "overrides": overrides(args), "encoder": encoder_sha,
+                  "no_depth": args.no_depth}
         cache = out / "runs" / f"{key}.json"
         if key not in done and cache.is_file() and not args.fresh:
             saved = json.loads(cache.read_text())

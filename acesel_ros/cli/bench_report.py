@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-GROUP = ("experiment", "family", "strategy", "heads", "sigma", "gamma", "preset")
+GROUP = ("experiment", "family", "strategy", "heads", "sigma", "gamma", "preset", "encoder")
 # (column, header, decimals)
 METRICS = [("localized_pct", "localized %", 1), ("med_rot_deg", "median rot (deg)", 2),
            ("med_trans_cm", "median trans (cm)", 1), ("pct_5cm5deg", "5 cm / 5° %", 1),
