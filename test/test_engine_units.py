@@ -204,3 +204,23 @@ def test_ensemble_of_two_heads_end_to_end(tmp_path):
     loc = Localizer(tmp_path / "m.acesel", min_inliers=4)
     f = read_ace_folder(scene, "test")[0]
     assert loc.localize(f.load_image(), f.K).head in (0, 1)
+
+
+def test_overlay_frames_span_plain_to_textured():
+    from types import SimpleNamespace
+
+    from acesel_ros.core.config import preset
+    from acesel_ros.core.trainer import overlay_frames
+
+    rng = np.random.default_rng(0)
+    frames = []
+    for i in range(40):  # frame i: a grey image with i random bright squares (edge density grows with i)
+        g = np.full((96, 128), 100, np.uint8)
+        for _ in range(i):
+            x, y = rng.integers(0, 118), rng.integers(0, 86)
+            g[y:y + 8, x:x + 8] = 220
+        frames.append(SimpleNamespace(grey=g, idx=i))
+    picks = overlay_frames(frames, preset("test"))
+    ids = [f.idx for f in picks]
+    assert len(ids) == 3 and ids == sorted(ids) and len(set(ids)) == 3
+    assert ids[0] < 14 and ids[2] > 30  # a plain view and a textured one, not three alike

@@ -43,8 +43,9 @@ def training_curves(head_curves: list, attention_curve: list, path) -> None:
     plt.close(fig)
 
 
-def sampling_overlays(pf, encoder, attention, cfg, device, path) -> None:
-    """The paper's figure (a)-(d): cells each strategy would sample on one mapping image."""
+def sampling_overlays(pfs, encoder, attention, cfg, device, path) -> None:
+    """The paper's figure (a)-(d): cells each strategy would sample, one row per mapping image
+    (`pfs`: a prepared frame or a list of them)."""
     import torch
 
     from .attention import SpatialAttention
@@ -52,28 +53,30 @@ def sampling_overlays(pf, encoder, attention, cfg, device, path) -> None:
     from .encoder import feature_centres
     from .sampling import candidate_cells
 
+    pfs = pfs if isinstance(pfs, (list, tuple)) else [pfs]
     plt = _plt()
-    feats = encode(encoder, pf.grey, device)
-    c, hf, wf = feats.shape
     att = attention if attention is not None else SpatialAttention().to(device).eval()
-    with torch.no_grad():
-        scores = att(feats[None])[0][0].cpu().numpy()
-    centres = feature_centres(hf, wf).numpy()
     names = ["random", "attention", "edge", "attention_edge"]
-    fig, ax = plt.subplots(1, 4, figsize=(18, 4))
-    for a, (letter, name) in zip(ax, zip("abcd", names)):
-        mask = candidate_cells(name, pf.grey, scores, hf, wf, cfg.sampling)
-        if name == "random":  # ACE draws uniformly; show a random draw of the same size as (d)
-            k = max(1, int(candidate_cells("attention_edge", pf.grey, scores, hf, wf, cfg.sampling).sum()))
-            flat = np.zeros(mask.size, bool)
-            flat[np.random.default_rng(0).choice(mask.size, min(k, mask.size), replace=False)] = True
-            mask = flat.reshape(mask.shape)
-        a.imshow(pf.grey, cmap="gray")
-        pts = centres[mask]
-        a.scatter(pts[:, 0], pts[:, 1], s=4, c="lime")
-        a.set_title(f"({letter}) {name}: {mask.sum()} of {mask.size} cells"
-                    + (" (untrained attention)" if attention is None and "attention" in name else ""))
-        a.axis("off")
+    fig, axes = plt.subplots(len(pfs), 4, figsize=(18, 4 * len(pfs)), squeeze=False)
+    for ax, pf in zip(axes, pfs):
+        feats = encode(encoder, pf.grey, device)
+        c, hf, wf = feats.shape
+        with torch.no_grad():
+            scores = att(feats[None])[0][0].cpu().numpy()
+        centres = feature_centres(hf, wf).numpy()
+        for a, (letter, name) in zip(ax, zip("abcd", names)):
+            mask = candidate_cells(name, pf.grey, scores, hf, wf, cfg.sampling)
+            if name == "random":  # ACE draws uniformly; show a random draw of the same size as (d)
+                k = max(1, int(candidate_cells("attention_edge", pf.grey, scores, hf, wf, cfg.sampling).sum()))
+                flat = np.zeros(mask.size, bool)
+                flat[np.random.default_rng(0).choice(mask.size, min(k, mask.size), replace=False)] = True
+                mask = flat.reshape(mask.shape)
+            a.imshow(pf.grey, cmap="gray")
+            pts = centres[mask]
+            a.scatter(pts[:, 0], pts[:, 1], s=4, c="lime")
+            a.set_title(f"({letter}) {name}: {mask.sum()} of {mask.size} cells"
+                        + (" (untrained attention)" if attention is None and "attention" in name else ""))
+            a.axis("off")
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)

@@ -140,14 +140,16 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
     return head, curve
 
 
-def overlay_frame(frames: list[PreparedFrame], config: MappingConfig) -> PreparedFrame:
-    """The mapping image shown in the sampling overlay: the one with the median edge density
-    among the first 30 (the first image alone may be a plain wall, showing nothing)."""
+def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
+    """The mapping images shown in the sampling overlay: among up to 30 spread over the
+    sequence, those at these quantiles of edge density (a plain view, a typical one and a
+    textured one; one image alone may be a plain wall, showing nothing)."""
     from .sampling import canny_pixels
 
-    cand = frames[:30]
-    density = [canny_pixels(f.grey, config.sampling).mean() for f in cand]
-    return cand[int(np.argsort(density)[len(density) // 2])]
+    cand = frames[:: max(1, len(frames) // 30)]
+    order = np.argsort([canny_pixels(f.grey, config.sampling).mean() for f in cand])
+    picks = dict.fromkeys(int(order[min(len(order) - 1, int(q * len(order)))]) for q in quantiles)
+    return [cand[i] for i in picks]
 
 
 def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool = True,
@@ -211,6 +213,6 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     summary["map_bytes"] = Path(output).stat().st_size
     if plots_dir is not None:
         plots.training_curves(curves, att_curve, Path(plots_dir) / "training_curve.png")
-        plots.sampling_overlays(overlay_frame(prepared, config), encoder, att, config, device,
+        plots.sampling_overlays(overlay_frames(prepared, config), encoder, att, config, device,
                                 Path(plots_dir) / "sampling_overlay.png")
     return summary

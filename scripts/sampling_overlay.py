@@ -1,0 +1,54 @@
+#!/usr/bin/env python3
+"""Draw the sampling overlay (which cells random / attention / edge / attention_edge would put
+in the buffer) for a map that is already trained, with the attention network stored in it,
+on mapping images of its scene: a plain, a typical and a textured view (by edge density).
+
+    python scripts/sampling_overlay.py MAP SCENE [--encoder WEIGHTS] [--out overlay.png]
+
+Used for the overlays of docs/benchmarks.md (sampling ablation): no retraining, the exact
+attention the benchmark run used.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from acesel_ros.core.attention import SpatialAttention  # noqa: E402
+from acesel_ros.core.config import SamplingConfig  # noqa: E402
+from acesel_ros.core.encoder import load_encoder  # noqa: E402
+from acesel_ros.core.mapfile import load_map  # noqa: E402
+from acesel_ros.core.plots import sampling_overlays  # noqa: E402
+from acesel_ros.core.prepared import prepare  # noqa: E402
+from acesel_ros.core.trainer import overlay_frames  # noqa: E402
+from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("map")
+    p.add_argument("scene", help="ACE-layout scene folder (its train/ split is drawn)")
+    p.add_argument("--encoder", default=None)
+    p.add_argument("--out", default="sampling_overlay.png")
+    args = p.parse_args()
+    encoder, sha = load_encoder(args.encoder, "cpu")
+    tensors, meta = load_map(args.map, sha)
+    att = None
+    state = {k[len("attention."):]: v for k, v in tensors.items() if k.startswith("attention.")}
+    if state:
+        att = SpatialAttention()
+        att.load_state_dict(state)
+        att.eval()
+    cfg = meta["config"]
+    sampling = SamplingConfig(**cfg["sampling"])
+    frames = [prepare(f, int(meta["image_height"]), use_depth=False)
+              for f in read_ace_folder(args.scene, "train")]
+    picks = overlay_frames(frames, argparse.Namespace(sampling=sampling))
+    sampling_overlays(picks, encoder, att, argparse.Namespace(sampling=sampling), "cpu", args.out)
+    print(f"wrote {args.out} ({len(picks)} images; attention {'from the map' if att else 'none in map'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
