@@ -122,6 +122,15 @@ def test_plan_counts_and_shared_runs():
     assert len({bench.run_key(r) for r in runs}) == len(runs) - 3 - 3
 
 
+def test_set_changes_every_run_and_is_reported():
+    args = _args("--families", "room_plain", "--set", "attention_iterations=300", "--set", "attention_entropy=0.1")
+    assert bench.settings(args) == {"attention_iterations": 300, "attention_entropy": 0.1}
+    assert bench.overrides(args) == bench.settings(args)  # no smoke shrinking
+    md, _ = bench.report(ROWS, args)
+    assert "changed for every run: {'attention_iterations': 300, 'attention_entropy': 0.1}" in md
+    assert "smoke run" not in md
+
+
 def test_plan_encoders_experiment(tmp_path):
     a, b = tmp_path / "enc_a.safetensors", tmp_path / "enc_b.safetensors"
     a.write_bytes(b"x")
@@ -164,6 +173,7 @@ def test_report_and_summary_on_fake_rows():
     (["--families", "facade", "--scene", "x"], "--scene cannot be combined"),
     (["--sigma-gamma", "facade", "--sigmas", "0,0.2"], "sigma must be in (0, 1]"),
     (["--families", "facade", "--preset", "cpu,test"], "runs one preset"),
+    (["--families", "facade", "--set", "colour=red"], "--set 'colour=red': expected FIELD=VALUE"),
 ])
 def test_bad_usage_exits_2(argv, msg, tmp_path, capsys):
     assert bench.main(argv + ["--out", str(tmp_path)]) == 2

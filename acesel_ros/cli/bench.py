@@ -68,6 +68,9 @@ def build_parser():
                           "on --encoder-families with --encoder-strategy")
     fam.add_argument("--encoder-families", default="room_plain,lighting_occluders")
     fam.add_argument("--encoder-strategy", default="attention_edge")
+    fam.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                     help="change a MappingConfig field for every run (repeatable), e.g. "
+                          "--set attention_iterations=300: for variants of the method at equal budget")
     fam.add_argument("--fresh", action="store_true", help="retrain runs already in --out/runs")
     fam.add_argument("--quiet", action="store_true", help="no per-run training progress bars")
     return p
@@ -234,10 +237,33 @@ def ensure_scene(root: Path, family: str, seed: int, n_train, n_test, height: in
     return path
 
 
-def overrides(args) -> dict:
-    """Preset fields overridden for every run (smoke runs): head iterations, buffer size."""
+def smoke(args) -> dict:
+    """Preset fields shrunk for every run (smoke runs): head iterations, buffer size."""
     out = {"max_iterations": args.iterations, "buffer_size": args.buffer}
     return {k: v for k, v in out.items() if v}
+
+
+def settings(args) -> dict:
+    """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false)."""
+    from ..core.config import MappingConfig
+    from ..core.errors import InputError
+
+    known = set(MappingConfig.__dataclass_fields__) - {"sampling", "loss", "seed", "heads", "device"}
+    out = {}
+    for item in getattr(args, "set", None) or []:
+        key, sep, text = item.partition("=")
+        if not sep or key not in known:
+            raise InputError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(known))}")
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            out[key] = text
+    return out
+
+
+def overrides(args) -> dict:
+    """Every field changed from the preset for every run: smoke shrinking and --set."""
+    return {**smoke(args), **settings(args)}
 
 
 def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
@@ -281,8 +307,9 @@ def report(rows: list[dict], args) -> tuple[str, list[dict]]:
     from ..data.scenes import FAMILIES
 
     pname = _list(args.presets, "preset")[0]
-    over = overrides(args)
+    over, changed = smoke(args), settings(args)
     iters = f" with overrides {over} (a smoke run, not a benchmark)" if over else ""
+    iters += f", changed for every run: {changed}" if changed else ""
     parts = [f"Preset `{pname}` for every run{iters}; seeds {args.seeds}; scene seed {args.scene_seed}; "
              f"mean ± std over seeds (`(+k ∞)`: k runs localized under half the queries)."]
     encoders = sorted({str(r["encoder_sha256"]) for r in rows if r.get("encoder_sha256")})
