@@ -174,6 +174,7 @@ def test_report_and_summary_on_fake_rows():
     (["--sigma-gamma", "facade", "--sigmas", "0,0.2"], "sigma must be in (0, 1]"),
     (["--families", "facade", "--preset", "cpu,test"], "runs one preset"),
     (["--families", "facade", "--set", "colour=red"], "--set 'colour=red': expected FIELD=VALUE"),
+    (["--encoders", "nope.safetensors"], "nope.safetensors: encoder weights file not found"),
 ])
 def test_bad_usage_exits_2(argv, msg, tmp_path, capsys):
     assert bench.main(argv + ["--out", str(tmp_path)]) == 2

@@ -420,7 +420,7 @@ def families_mode(args) -> int:
     from ..core.errors import InputError
 
     if args.scene:
-        raise InputError("--scene cannot be combined with --families/--ensemble/--sigma-gamma "
+        raise InputError("--scene cannot be combined with --families/--ensemble/--sigma-gamma/--encoders "
                          "(the families are generated)")
     runs = plan(args)
     if not runs:
@@ -486,7 +486,7 @@ def families_mode(args) -> int:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    if args.families or args.ensemble or args.sigma_gamma:
+    if args.families or args.ensemble or args.sigma_gamma or args.encoders:
         return families_mode(args)
     return single_scene(args)
 
