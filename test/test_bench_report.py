@@ -181,3 +181,28 @@ def test_bad_usage_exits_2(argv, msg, tmp_path, capsys):
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "scenes").exists()
+
+
+def test_resume_and_report_only(tmp_path, monkeypatch, capsys):
+    """Finished runs are reused; --report-only trains nothing and lists what is missing."""
+    calls = []
+
+    def fake_run_one(run, scene, args, map_path):
+        calls.append(bench.run_key(run))
+        return _row(run["family"], run["strategy"], run["seed"], 10.0 + run["seed"], 50.0)
+
+    monkeypatch.setattr(bench, "run_one", fake_run_one)
+    small = ["--height", "36", "--train", "4", "--test", "3", "--out", str(tmp_path), "--quiet"]
+    assert bench.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1"] + small) == 0
+    assert len(calls) == 2
+    assert bench.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1,2"] + small) == 0
+    assert len(calls) == 3  # seeds 0 and 1 reused, seed 2 trained
+    capsys.readouterr()
+    assert bench.main(["--families", "room_plain", "--strategies", "random,edge", "--seeds", "0,1,2",
+                       "--report-only"] + small) == 0
+    assert len(calls) == 3  # nothing trained
+    md = (tmp_path / "bench.md").read_text()
+    assert "| room_plain | random | 100.0 ± 0.0 | 1.10 ± 0.10 | 11.0 ± 1.0 |" in md
+    assert "Not yet run (3;" in md and "`room_plain_edge_k1_s0.3_g7_cpu_seed2`" in md
+    assert bench.main(["--families", "facade", "--report-only"] + small) == 2
+    assert "none of the 4 planned runs is finished" in capsys.readouterr().err

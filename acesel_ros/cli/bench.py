@@ -71,6 +71,8 @@ def build_parser():
     fam.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                      help="change a MappingConfig field for every run (repeatable), e.g. "
                           "--set attention_iterations=300: for variants of the method at equal budget")
+    fam.add_argument("--report-only", action="store_true",
+                     help="train nothing: report the plan's finished runs (in --out/runs) and list the missing")
     fam.add_argument("--fresh", action="store_true", help="retrain runs already in --out/runs")
     fam.add_argument("--quiet", action="store_true", help="no per-run training progress bars")
     return p
@@ -341,6 +343,10 @@ def report(rows: list[dict], args) -> tuple[str, list[dict]]:
                      + rep.grid_table(sg, "sigma", "gamma", m) + "\n\nMedian translation error (cm):\n\n"
                      + rep.grid_table(sg, "sigma", "gamma", "med_trans_cm") + "\n\n"
                      + rep.group_table(sg, ["sigma", "gamma"], cols))
+    missing = getattr(args, "missing", None)
+    if missing:
+        parts.append(f"Not yet run ({len(missing)}; this report covers the finished runs only): "
+                     + ", ".join(f"`{m}`" for m in missing))
     return "\n\n".join(parts) + "\n", aggs
 
 
@@ -443,7 +449,7 @@ def families_mode(args) -> int:
 
     scenes: dict[str, Path] = {}
     done: dict[str, dict] = {}
-    rows, spent, trained = [], 0.0, 0
+    rows, spent, trained, missing = [], 0.0, 0, []
     for i, run in enumerate(runs, 1):
         key = run_key(run)
         fam = run["family"]
@@ -460,6 +466,9 @@ def families_mode(args) -> int:
             if saved.get("params") == params:
                 done[key] = saved["row"]
                 print(f"[{i}/{len(runs)}] {key}: reused {cache}", flush=True)
+        if key not in done and args.report_only:
+            missing.append(key)
+            continue
         if key not in done:
             t0 = time.time()
             row = {**run_one(run, scenes[fam], args, out / "maps" / f"{key}.acesel"),
@@ -475,6 +484,9 @@ def families_mode(args) -> int:
                   f" | {spent / 60:.1f} min so far, ~{left * spent / trained / 60:.0f} min left", flush=True)
         rows.append({**done[key], "experiment": run["experiment"]})
         write_outputs(rows, args, plots=False)
+    if not rows:
+        raise InputError(f"--report-only: none of the {len(runs)} planned runs is finished in {out / 'runs'}")
+    args.missing = sorted(set(missing))
     md, pngs = write_outputs(rows, args, plots=True)
     print("\n" + md)
     print("summary:")
