@@ -1,0 +1,45 @@
+#!/usr/bin/env python3
+"""Which hurts on the `lighting_occluders` family, the lighting change or the occluders?
+
+Evaluates one map of that family (as `acesel-bench` made it) on its queries re-rendered four
+ways: as benchmarked, without the pedestrian boxes, under the mapping lighting, and with
+neither. Same poses, same map; prints localized count, % within 10 cm / 10° and the median.
+
+    python scripts/lighting_occluders_split.py MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from acesel_ros.cli.evaluate import evaluate  # noqa: E402
+from acesel_ros.core.localizer import Localizer  # noqa: E402
+from acesel_ros.data.scenes import build_family, render_family  # noqa: E402
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("map")
+    p.add_argument("--encoder", default=None)
+    p.add_argument("--scene-seed", type=int, default=7)
+    p.add_argument("--height", type=int, default=480)
+    args = p.parse_args()
+    scene = build_family("lighting_occluders", seed=args.scene_seed, height=args.height)
+    loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
+    for name, s in [("as benchmarked", scene),
+                    ("no occluders", replace(scene, test_occluders=None)),
+                    ("mapping lighting", replace(scene, test_lights=None)),
+                    ("neither", replace(scene, test_lights=None, test_occluders=None))]:
+        _, test = render_family(replace(s, train=s.train[:1]))  # render the queries only
+        _, _, acc = evaluate(loc, test, progress=False)
+        print(f"{name:17} localized {acc['localized']}/{acc['frames']}, within 10 cm / 10°: "
+              f"{acc['within_10cm_10deg_pct']:.1f} %, median {acc['median_trans_cm']:.1f} cm / "
+              f"{acc['median_rot_deg']:.2f}°", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
