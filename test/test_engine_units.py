@@ -224,3 +224,21 @@ def test_overlay_frames_span_plain_to_textured():
     ids = [f.idx for f in picks]
     assert len(ids) == 3 and ids == sorted(ids) and len(set(ids)) == 3
     assert ids[0] < 14 and ids[2] > 30  # a plain view and a textured one, not three alike
+
+
+def test_attention_target_scores_unknown_depth_cells():
+    from acesel_ros.core.trainer import attention_target
+
+    loss = torch.tensor([1.0, 2.0, 3.0, 0.5])  # the last cell has no coordinate (sky): no 3-D term
+    known = torch.tensor([True, True, True, False])
+    as_loss = attention_target(loss, known, True, "loss")
+    assert torch.allclose(as_loss, loss / loss.mean())
+    worst = attention_target(loss, known, True, "max")
+    expect = torch.tensor([1.0, 2.0, 3.0, 3.0])
+    assert torch.allclose(worst, expect / expect.mean())
+    assert worst.argmax() in (2, 3) and worst[3] == worst[2]  # the sky cell is now as bad as the worst
+    # no depth in the image (RGB-only), or every coordinate known: nothing to change
+    assert torch.allclose(attention_target(loss, torch.zeros(4, dtype=torch.bool), False, "max"), as_loss)
+    assert torch.allclose(attention_target(loss, torch.ones(4, dtype=torch.bool), True, "max"), as_loss)
+    with pytest.raises(InputError, match="attention_unknown_depth"):
+        preset("cpu", attention_unknown_depth="never")

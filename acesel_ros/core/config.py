@@ -51,6 +51,9 @@ class MappingConfig:
     attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
     attention_images: int = 2  # whole feature maps per warm-up step
     attention_entropy: float = 0.05
+    # cells whose coordinate is unknown (no depth: sky, holes) in an image that has depth: "loss"
+    # scores them by their loss like any cell; "max" scores them as the image's worst cell
+    attention_unknown_depth: str = "loss"
     heads: int = 1
     seed: int = 0
     device: str = "auto"
@@ -88,6 +91,8 @@ def preset(name: str = "cpu", **overrides) -> MappingConfig:
     if cfg.sampling.strategy not in STRATEGIES:
         raise InputError(f"--sampling: unknown strategy {cfg.sampling.strategy!r} "
                          f"(choose from {', '.join(STRATEGIES)})")
+    if cfg.attention_unknown_depth not in ("loss", "max"):
+        raise InputError(f"attention_unknown_depth: 'loss' or 'max', got {cfg.attention_unknown_depth!r}")
     if cfg.heads < 1:
         raise InputError(f"--heads: must be at least 1, got {cfg.heads}")
     return cfg
