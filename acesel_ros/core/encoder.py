@@ -24,7 +24,7 @@ from .errors import InputError
 STRIDE = 8
 CHANNELS = 512
 GREY_MEAN, GREY_STD = 0.4, 0.25  # ACE's input normalisation
-DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "encoder_v0.safetensors"
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "encoder_v1.safetensors"
 
 
 def normalise_grey(img_u8: torch.Tensor) -> torch.Tensor:
