@@ -41,11 +41,11 @@ def main() -> int:
         att.load_state_dict(state)
         att.eval()
     cfg = meta["config"]
-    sampling = SamplingConfig(**cfg["sampling"])
+    conf = argparse.Namespace(sampling=SamplingConfig(**cfg["sampling"]))  # what the two calls read
     frames = [prepare(f, int(meta["image_height"]), use_depth=False)
               for f in read_ace_folder(args.scene, "train")]
-    picks = overlay_frames(frames, argparse.Namespace(sampling=sampling))
-    sampling_overlays(picks, encoder, att, argparse.Namespace(sampling=sampling), "cpu", args.out)
+    picks = overlay_frames(frames, conf)
+    sampling_overlays(picks, encoder, att, conf, "cpu", args.out)
     print(f"wrote {args.out} ({len(picks)} images; attention {'from the map' if att else 'none in map'})")
     return 0
 

@@ -205,4 +205,5 @@ def test_resume_and_report_only(tmp_path, monkeypatch, capsys):
     assert "| room_plain | random | 100.0 ± 0.0 | 1.10 ± 0.10 | 11.0 ± 1.0 |" in md
     assert "Not yet run (3;" in md and "`room_plain_edge_k1_s0.3_g7_cpu_seed2`" in md
     assert bench.main(["--families", "facade", "--report-only"] + small) == 2
+    assert not list((tmp_path / "scenes").glob("facade*"))  # nothing generated to report nothing
     assert "none of the 4 planned runs is finished" in capsys.readouterr().err

@@ -214,14 +214,21 @@ def run_key(run: dict) -> str:
             f"_{run['preset']}{enc}_seed{run['seed']}")
 
 
-def ensure_scene(root: Path, family: str, seed: int, n_train, n_test, height: int) -> Path:
-    """The generated scene folder for a family (reused when its scene.json matches)."""
-    from ..data.scenes import FAMILIES, generate_family
+def scene_dir(root: Path, family: str, seed: int, n_train, n_test, height: int) -> tuple[Path, int, int]:
+    """Where the generated scene of a family lives, with its frame counts (defaults filled in)."""
+    from ..data.scenes import FAMILIES
 
     fam = FAMILIES[family]
     n_train = fam.n_train if n_train is None else n_train
     n_test = fam.n_test if n_test is None else n_test
-    path = root / f"{family}_s{seed}_{n_train}x{n_test}_h{height}"
+    return root / f"{family}_s{seed}_{n_train}x{n_test}_h{height}", n_train, n_test
+
+
+def ensure_scene(root: Path, family: str, seed: int, n_train, n_test, height: int) -> Path:
+    """The generated scene folder for a family (reused when its scene.json matches)."""
+    from ..data.scenes import generate_family
+
+    path, n_train, n_test = scene_dir(root, family, seed, n_train, n_test, height)
     meta = path / "scene.json"
     if meta.is_file():
         m = json.loads(meta.read_text())
@@ -304,7 +311,7 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
             **{k: round(v, 1) for k, v in stage.items()}}
 
 
-def report(rows: list[dict], args) -> tuple[str, list[dict]]:
+def report(rows: list[dict], args, missing=()) -> tuple[str, list[dict]]:
     """The Markdown report and the aggregated rows of every experiment in `rows`."""
     from ..data.scenes import FAMILIES
 
@@ -343,17 +350,16 @@ def report(rows: list[dict], args) -> tuple[str, list[dict]]:
                      + rep.grid_table(sg, "sigma", "gamma", m) + "\n\nMedian translation error (cm):\n\n"
                      + rep.grid_table(sg, "sigma", "gamma", "med_trans_cm") + "\n\n"
                      + rep.group_table(sg, ["sigma", "gamma"], cols))
-    missing = getattr(args, "missing", None)
     if missing:
         parts.append(f"Not yet run ({len(missing)}; this report covers the finished runs only): "
                      + ", ".join(f"`{m}`" for m in missing))
     return "\n\n".join(parts) + "\n", aggs
 
 
-def write_outputs(rows: list[dict], args, plots: bool) -> tuple[str, list[str]]:
+def write_outputs(rows: list[dict], args, plots: bool, missing=()) -> tuple[str, list[str]]:
     """Write bench.md, bench.csv, bench_summary.csv (and with `plots` the PNGs): (md, PNG names)."""
     out = Path(args.out)
-    md, aggs = report(rows, args)
+    md, aggs = report(rows, args, missing)
     write_text_atomic(out / "bench.csv", rep.csv_text(rows))
     write_text_atomic(out / "bench_summary.csv", rep.csv_text(aggs))
     write_text_atomic(out / "bench.md", md)
@@ -453,9 +459,9 @@ def families_mode(args) -> int:
     for i, run in enumerate(runs, 1):
         key = run_key(run)
         fam = run["family"]
-        if fam not in scenes:
-            scenes[fam] = ensure_scene(out / "scenes", fam, args.scene_seed, args.train, args.test,
-                                       args.height)
+        if fam not in scenes:  # --report-only needs the scene's name only, not the scene
+            where = (out / "scenes", fam, args.scene_seed, args.train, args.test, args.height)
+            scenes[fam] = scene_dir(*where)[0] if args.report_only else ensure_scene(*where)
         encoder_sha = sha_of(run.get("encoder") or args.encoder)
         params = {**{k: v for k, v in run.items() if k not in ("experiment", "encoder")},
                   "scene": scenes[fam].name, "overrides": overrides(args), "encoder": encoder_sha,
@@ -486,8 +492,7 @@ def families_mode(args) -> int:
         write_outputs(rows, args, plots=False)
     if not rows:
         raise InputError(f"--report-only: none of the {len(runs)} planned runs is finished in {out / 'runs'}")
-    args.missing = sorted(set(missing))
-    md, pngs = write_outputs(rows, args, plots=True)
+    md, pngs = write_outputs(rows, args, plots=True, missing=sorted(set(missing)))
     print("\n" + md)
     print("summary:")
     for line in summary_lines(rows):

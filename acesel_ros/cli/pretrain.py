@@ -171,7 +171,8 @@ def run(args) -> int:
                              f"{', '.join(PACKAGES)} (scripts/install_textures.sh)")
         print(f"textures: {len(available())} package images + scikit-image's pretraining pool")
     model = FastEncoder().to(device)
-    if args.init and not (out / "ckpt.pt").is_file():
+    ckpt = out / "ckpt.pt"
+    if args.init and not ckpt.is_file():
         from ..core.encoder import load_encoder
 
         init = load_encoder(args.init, "cpu")[0]
@@ -181,7 +182,6 @@ def run(args) -> int:
         print(f"initialised from {args.init}")
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     step, wall = 0, 0.0
-    ckpt = out / "ckpt.pt"
     if ckpt.is_file():
         state = torch.load(ckpt, map_location=device, weights_only=True)
         model.load_state_dict(state["model"])
@@ -239,8 +239,8 @@ def run(args) -> int:
             with torch.no_grad():
                 vrng = np.random.default_rng(12345)
                 vals = [batch_loss(model, val_scenes, vrng, args, device, augment=False) for _ in range(2)]
-                vl, va = zip(*[v for v in vals if v is not None]) if any(vals) else \
-                    ([torch.tensor(float("nan"))], [torch.tensor(float("nan"))])
+                vals = [v for v in vals if v is not None] or [(torch.tensor(float("nan")),) * 2]
+                vl, va = zip(*vals)
             writer.writerow([step, f"{np.mean(run_loss):.4f}", f"{np.mean(run_acc):.4f}",
                              f"{torch.stack(vl).mean():.4f}", f"{torch.stack(va).mean():.4f}",
                              f"{(time.time() - t0) / 60:.2f}"])
