@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from acesel_ros.core.attention import SpatialAttention
-from acesel_ros.core.buffer import augment
+from acesel_ros.core.buffer import augment, jitter
 from acesel_ros.core.config import LossConfig, SamplingConfig, preset
 from acesel_ros.core.encoder import AceEncoder, FastEncoder, feature_centres, load_encoder, save_encoder
 from acesel_ros.core.errors import InputError
@@ -131,6 +131,25 @@ def test_augment_affine_maps_pixels_back_exactly():
         ox, oy = Ainv @ [x, y, 1.0]
         ref = cv2.getRectSubPix(img.astype(np.float32), (1, 1), (float(ox), float(oy)))[0, 0]
         assert abs(float(warped[y, x]) - ref) < 2.0
+
+
+def test_jitter_is_ace_brightness_then_contrast():
+    cfg = preset("test")
+    img = np.where(np.arange(40)[None, :] < 20, 50, 150).astype(np.uint8).repeat(10, 0)
+    valid = np.ones_like(img, bool)
+    valid[0] = False  # outside the warped image: stays black, not counted in the mean
+    rng = np.random.default_rng(3)
+    assert jitter(img, valid, cfg, rng) is img  # off by default: the image, and no draws
+    assert rng.random() == np.random.default_rng(3).random()
+    cfg.aug_brightness, cfg.aug_contrast = 0.2, 0.5
+    out = jitter(img, valid, cfg, np.random.default_rng(4))
+    ref = np.random.default_rng(4)
+    b, c = ref.uniform(0.8, 1.2), ref.uniform(0.5, 1.5)
+    lo, hi = 50 * b, 150 * b  # brightness scales; contrast then pulls about their mean
+    mean = (lo + hi) / 2
+    assert out[5, 0] == int((lo - mean) * c + mean + 0.5)
+    assert out[5, 39] == int((hi - mean) * c + mean + 0.5)
+    assert out[5, 39] != 150 and not out[0].any()
 
 
 def test_head_is_homogeneous_and_centred():

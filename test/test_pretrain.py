@@ -72,6 +72,26 @@ def test_pair_loss_equals_hand_computed_infonce():
     assert acc.item() == pytest.approx(np.mean(s.argmax(1) == np.arange(4)))
 
 
+def test_nn_match_accuracy_counts_lookups_within_one_cell():
+    torch.manual_seed(0)
+    fa = torch.randn(16, 5, 6)
+    fb = fa + 0.01 * torch.randn(16, 5, 6)
+    cells = torch.tensor([[r, c] for r in range(5) for c in range(6)])
+    centres = torch.stack([cells[:, 1] * 8 + 3.5, cells[:, 0] * 8 + 3.5], 1).float()
+    assert pretrain.nn_match_accuracy(fa, fb, cells, centres) == 1.0
+    # the true position 6 px off the cell centre still counts; two cells (16 px) off does not
+    assert pretrain.nn_match_accuracy(fa, fb, cells, centres + torch.tensor([6.0, 0.0])) == 1.0
+    assert pretrain.nn_match_accuracy(fa, fb, cells, centres + torch.tensor([16.0, 0.0])) == 0.0
+    # B's cells permuted: cell i is found where its feature moved to, right only when that place
+    # is i itself or a 4-neighbour (8 px away)
+    perm = torch.randperm(30)
+    fbp = fb.reshape(16, 30)[:, perm].reshape(16, 5, 6)
+    moved_to = torch.argsort(perm)
+    right = ((centres[moved_to] - centres).norm(dim=1) <= 8).float().mean().item()
+    assert right < 0.5
+    assert pretrain.nn_match_accuracy(fa, fbp, cells, centres) == pytest.approx(right)
+
+
 def _texture_tree(root):
     rng = np.random.default_rng(1)
     noise = lambda h, w: Image.fromarray((rng.random((h, w)) * 255).astype(np.uint8))  # noqa: E731

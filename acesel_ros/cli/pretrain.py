@@ -85,6 +85,19 @@ def pair_loss(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torc
     return loss, acc
 
 
+def nn_match_accuracy(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torch.Tensor,
+                      radius: float = 8.0) -> float:
+    """Fraction of A's cells whose most similar cell among *all* of B's lies within `radius` px
+    of where the same surface point truly is in B (`pix`, x y). A harder test than InfoNCE's
+    top-1 among the sampled points: every cell of B competes."""
+    c, hf, wf = fb.shape
+    da = F.normalize(fa[:, cells[:, 0], cells[:, 1]].T, dim=1)  # m x C
+    db = F.normalize(fb.reshape(c, -1), dim=0)  # C x (hf wf)
+    best = (da @ db).argmax(1)
+    centres = torch.stack([(best % wf).float() * 8 + 3.5, (best // wf).float() * 8 + 3.5], 1)
+    return float(((centres - pix.float()).norm(dim=1) <= radius).float().mean())
+
+
 def batch_loss(model, scenes, rng, args, device, augment=True):
     imgs, metas = [], []
     for scene in scenes:

@@ -36,7 +36,8 @@ class Buffer:
 
 
 def augment(grey: np.ndarray, cfg: MappingConfig, rng: np.random.Generator):
-    """Random scale + rotation: (warped image, 2x3 affine original->warped, valid pixel mask)."""
+    """Random scale + rotation, then photometric jitter: (warped image, 2x3 affine
+    original->warped, valid pixel mask)."""
     h, w = grey.shape
     s = float(np.exp(rng.uniform(np.log(cfg.aug_scale[0]), np.log(cfg.aug_scale[1]))))
     ang = float(rng.uniform(-cfg.aug_rotation_deg, cfg.aug_rotation_deg))
@@ -46,7 +47,20 @@ def augment(grey: np.ndarray, cfg: MappingConfig, rng: np.random.Generator):
     A = (Rm @ S)[:2]
     img = cv2.warpAffine(grey, A, (w2, h2), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     valid = cv2.warpAffine(np.full((h, w), 255, np.uint8), A, (w2, h2), flags=cv2.INTER_NEAREST) > 0
-    return img, A, valid
+    return jitter(img, valid, cfg, rng), A, valid
+
+
+def jitter(img: np.ndarray, valid: np.ndarray, cfg: MappingConfig, rng: np.random.Generator) -> np.ndarray:
+    """Brightness then contrast jitter (contrast about the mean of the valid pixels), like
+    torchvision's ColorJitter that ACE uses; draws nothing when both are off."""
+    if cfg.aug_brightness <= 0 and cfg.aug_contrast <= 0:
+        return img
+    b = rng.uniform(1 - cfg.aug_brightness, 1 + cfg.aug_brightness)
+    c = rng.uniform(1 - cfg.aug_contrast, 1 + cfg.aug_contrast)
+    x = np.clip(img.astype(np.float32) * b, 0, 255)
+    mean = float(x[valid].mean()) if valid.any() else 0.0
+    x = np.clip((x - mean) * c + mean, 0, 255)
+    return np.where(valid, x + 0.5, 0).astype(np.uint8)
 
 
 @torch.no_grad()

@@ -45,6 +45,10 @@ class MappingConfig:
     lr_max: float = 5e-3
     aug_scale: tuple[float, float] = (2 / 3, 3 / 2)
     aug_rotation_deg: float = 15.0
+    # photometric jitter of mapping images, as ACE's: brightness and contrast factors drawn
+    # from [1 - x, 1 + x] (0 = off)
+    aug_brightness: float = 0.0
+    aug_contrast: float = 0.0
     head_width: int = 512
     head_blocks: int = 1
     use_depth: bool = True  # add the 3-D loss when the input carries depth

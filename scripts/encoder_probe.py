@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""How view-consistent are an encoder's features under the benchmark's query conditions?
+
+For every query of a scene family (held-out textures, rendered at the mapping height), take
+the mapping frame nearest to it, find the query's feature cells whose surface point is visible
+in that frame (exact, from depth), and look each one up among *all* cells of the mapping frame
+by cosine similarity. A lookup is right when the best cell lies within one cell (8 px) of the
+true position. This is what the regression head relies on, measured without a head, RANSAC or
+seeds, so it separates encoders in seconds and with little noise; relocalization
+(`acesel-bench --encoders`) stays the verdict.
+
+`lighting_occluders` is probed four ways (as benchmarked, lighting change only, occluders
+only, neither), like scripts/lighting_occluders_split.py.
+
+    python scripts/encoder_probe.py --encoders A.safetensors,B.safetensors \
+        [--families room_plain,lighting_occluders] [--scene-seed 7] [--height 360]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from acesel_ros.cli.pretrain import nn_match_accuracy  # noqa: E402
+from acesel_ros.core.encoder import load_encoder, normalise_grey  # noqa: E402
+from acesel_ros.data.pairs import correspondences  # noqa: E402
+from acesel_ros.data.scenes import build_family, render_view  # noqa: E402
+
+
+def nearest_mapping(scene, T) -> int:
+    """Mapping frame closest in position, penalising viewing-direction difference (1 m per rad)."""
+    best, score = 0, np.inf
+    for i, M in enumerate(scene.train):
+        ang = np.arccos(np.clip(M[:3, 2] @ T[:3, 2], -1, 1))
+        s = np.linalg.norm(M[:3, 3] - T[:3, 3]) + ang
+        if s < score:
+            best, score = i, s
+    return best
+
+
+def render_pairs(scene):
+    """[(query image, query depth, mapping image, mapping depth, query pose, mapping pose)]."""
+    out = []
+    for i, T in enumerate(scene.test):
+        m = scene.train[nearest_mapping(scene, T)]
+        quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
+        light = scene.test_lights[i] if scene.test_lights else None
+        qi, qd = render_view(quads, T, scene.K, scene.height, scene.width, light)
+        mi, md = render_view(scene.quads, m, scene.K, scene.height, scene.width, None)
+        out.append((qi, qd, mi, md, T, m))
+    return out
+
+
+def probe(model, scene, pairs, n_points: int = 400, seed: int = 0) -> tuple[float, int]:
+    """Percentage of right lookups over all pairs, and how many cells were looked up."""
+    rng = np.random.default_rng(seed)
+    right, total = 0.0, 0
+    for qi, qd, mi, md, T, M in pairs:
+        view = {"K": scene.K, "poses": np.stack([T, M]), "depths": np.stack([qd, md])}
+        cells, pix = correspondences(view, 0, 1, n_points, rng)
+        if len(cells) == 0:
+            continue
+        x = normalise_grey(torch.from_numpy(np.stack([qi, mi]))[:, None])
+        with torch.no_grad():
+            f = model(x)
+        acc = nn_match_accuracy(f[0], f[1], torch.from_numpy(cells).long(), torch.from_numpy(pix))
+        right += acc * len(cells)
+        total += len(cells)
+    return 100.0 * right / max(1, total), total
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--encoders", required=True, help="comma-separated weight files")
+    p.add_argument("--families", default="room_plain,lighting_occluders")
+    p.add_argument("--scene-seed", type=int, default=7)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--queries", type=int, default=30)
+    args = p.parse_args()
+    torch.set_grad_enabled(False)
+    encoders = [(Path(e).name, load_encoder(e)[0]) for e in args.encoders.split(",")]
+    print("| scene | query condition | " + " | ".join(n for n, _ in encoders) + " |")
+    print("| --- | --- | " + " | ".join("---" for _ in encoders) + " |")
+    for fam in args.families.split(","):
+        scene = build_family(fam, seed=args.scene_seed, n_test=args.queries, height=args.height)
+        variants = [("as benchmarked", scene)]
+        if scene.test_lights or scene.test_occluders:
+            variants += [("lighting only", replace(scene, test_occluders=None)),
+                         ("occluders only", replace(scene, test_lights=None)),
+                         ("neither", replace(scene, test_lights=None, test_occluders=None))]
+        for name, s in variants:
+            pairs = render_pairs(s)
+            cells = [probe(m, s, pairs) for _, m in encoders]
+            print(f"| {fam} | {name} | " + " | ".join(f"{a:.1f} % of {n}" for a, n in cells) + " |",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
