@@ -9,8 +9,8 @@ true position. This is what the regression head relies on, measured without a he
 seeds, so it separates encoders in seconds and with little noise; relocalization
 (`acesel-bench --encoders`) stays the verdict.
 
-`lighting_occluders` is probed four ways (as benchmarked, lighting change only, occluders
-only, neither), like scripts/lighting_occluders_split.py.
+`lighting_occluders` is probed four ways (`scenes.query_conditions`: as benchmarked, no
+occluders, mapping lighting, neither), like scripts/lighting_occluders_split.py.
 
     python scripts/encoder_probe.py --encoders A.safetensors,B.safetensors \
         [--families room_plain,lighting_occluders] [--scene-seed 7] [--height 360]
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acesel_ros.cli.pretrain import nn_match_accuracy  # noqa: E402
 from acesel_ros.core.encoder import load_encoder, normalise_grey  # noqa: E402
 from acesel_ros.data.pairs import correspondences  # noqa: E402
-from acesel_ros.data.scenes import build_family, render_view  # noqa: E402
+from acesel_ros.data.scenes import build_family, query_conditions, render_view  # noqa: E402
 
 
 def nearest_mapping(scene, T) -> int:
@@ -43,16 +42,19 @@ def nearest_mapping(scene, T) -> int:
     return best
 
 
-def render_pairs(scene):
-    """[(query image, query depth, mapping image, mapping depth, query pose, mapping pose)]."""
+def render_pairs(scene, mapping: dict):
+    """[(query image, query depth, mapping image, mapping depth, query pose, mapping pose)].
+    `mapping` caches the rendered mapping frames by index: they are the same under every query
+    condition of a scene."""
     out = []
     for i, T in enumerate(scene.test):
-        m = scene.train[nearest_mapping(scene, T)]
+        j = nearest_mapping(scene, T)
+        if j not in mapping:
+            mapping[j] = render_view(scene.quads, scene.train[j], scene.K, scene.height, scene.width, None)
         quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
         light = scene.test_lights[i] if scene.test_lights else None
         qi, qd = render_view(quads, T, scene.K, scene.height, scene.width, light)
-        mi, md = render_view(scene.quads, m, scene.K, scene.height, scene.width, None)
-        out.append((qi, qd, mi, md, T, m))
+        out.append((qi, qd, *mapping[j], T, scene.train[j]))
     return out
 
 
@@ -88,13 +90,9 @@ def main() -> int:
     print("| --- | --- | " + " | ".join("---" for _ in encoders) + " |")
     for fam in args.families.split(","):
         scene = build_family(fam, seed=args.scene_seed, n_test=args.queries, height=args.height)
-        variants = [("as benchmarked", scene)]
-        if scene.test_lights or scene.test_occluders:
-            variants += [("lighting only", replace(scene, test_occluders=None)),
-                         ("occluders only", replace(scene, test_lights=None)),
-                         ("neither", replace(scene, test_lights=None, test_occluders=None))]
-        for name, s in variants:
-            pairs = render_pairs(s)
+        mapping: dict = {}
+        for name, s in query_conditions(scene):
+            pairs = render_pairs(s, mapping)
             cells = [probe(m, s, pairs) for _, m in encoders]
             print(f"| {fam} | {name} | " + " | ".join(f"{a:.1f} % of {n}" for a, n in cells) + " |",
                   flush=True)

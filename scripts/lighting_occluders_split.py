@@ -17,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acesel_ros.cli.evaluate import evaluate  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402
-from acesel_ros.data.scenes import build_family, render_family  # noqa: E402
+from acesel_ros.data.scenes import build_family, query_conditions, render_family  # noqa: E402
 
 
 def main() -> int:
@@ -29,10 +29,7 @@ def main() -> int:
     args = p.parse_args()
     scene = build_family("lighting_occluders", seed=args.scene_seed, height=args.height)
     loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
-    for name, s in [("as benchmarked", scene),
-                    ("no occluders", replace(scene, test_occluders=None)),
-                    ("mapping lighting", replace(scene, test_lights=None)),
-                    ("neither", replace(scene, test_lights=None, test_occluders=None))]:
+    for name, s in query_conditions(scene):
         _, test = render_family(replace(s, train=s.train[:1]))  # render the queries only
         _, _, acc = evaluate(loc, test, progress=False)
         print(f"{name:17} localized {acc['localized']}/{acc['frames']}, within 10 cm / 10°: "

@@ -9,8 +9,8 @@ import pytest
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.geometry import is_rigid
 from acesel_ros.data.ace_layout import read_ace_folder
-from acesel_ros.data.scenes import (FAMILIES, build_family, generate_family, render_family,
-                                    render_view)
+from acesel_ros.data.scenes import (FAMILIES, build_family, generate_family, query_conditions,
+                                    render_family, render_view)
 
 H = 36  # tiny images: 36 x 48
 SMALL = dict(n_train=4, n_test=3, height=H)
@@ -183,6 +183,19 @@ def test_lighting_change_and_occluders(scenes):
         h2 = np.histogram(ref, 16, (0, 256))[0]
         assert np.abs(h1 - h2).sum() > 0.3 * img.size
     assert np.mean(qimgs) < 0.9 * np.mean(timgs)
+
+
+def test_query_conditions_split_lighting_from_occluders():
+    scene = build_family("lighting_occluders", seed=3, **SMALL)
+    conds = dict(query_conditions(scene))
+    assert list(conds) == ["as benchmarked", "no occluders", "mapping lighting", "neither"]
+    assert conds["as benchmarked"] is scene
+    assert conds["no occluders"].test_occluders is None
+    assert conds["no occluders"].test_lights is scene.test_lights
+    assert conds["mapping lighting"].test_lights is None
+    assert conds["mapping lighting"].test_occluders is scene.test_occluders
+    assert conds["neither"].test_lights is None and conds["neither"].test_occluders is None
+    assert [n for n, _ in query_conditions(build_family("room_plain", seed=3, **SMALL))] == ["as benchmarked"]
 
 
 def test_unknown_family_is_an_input_error(tmp_path):

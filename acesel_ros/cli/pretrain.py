@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..core.encoder import FastEncoder, normalise_grey, resolve_device, save_encoder
+from ..core.encoder import FastEncoder, feature_centres, normalise_grey, resolve_device, save_encoder
 from ..core.errors import InputError
 from ..core.plots import save_figure
 from ..data.pairs import correspondences, load_or_render, photometric_augment
@@ -94,7 +94,7 @@ def nn_match_accuracy(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, p
     da = F.normalize(fa[:, cells[:, 0], cells[:, 1]].T, dim=1)  # m x C
     db = F.normalize(fb.reshape(c, -1), dim=0)  # C x (hf wf)
     best = (da @ db).argmax(1)
-    centres = torch.stack([(best % wf).float() * 8 + 3.5, (best // wf).float() * 8 + 3.5], 1)
+    centres = feature_centres(hf, wf).reshape(-1, 2).to(best.device)[best]
     return float(((centres - pix.float()).norm(dim=1) <= radius).float().mean())
 
 

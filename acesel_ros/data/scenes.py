@@ -339,6 +339,18 @@ def render_view(quads: list[Quad], pose: np.ndarray, K: np.ndarray, height: int,
     return img, depth
 
 
+def query_conditions(scene: SceneDef) -> list[tuple[str, SceneDef]]:
+    """The scene as benchmarked and, where its queries differ from the mapping frames in
+    lighting or occluders, the same queries without the occluders, under the mapping lighting,
+    and with neither: the splits that tell which condition costs what."""
+    out = [("as benchmarked", scene)]
+    if scene.test_lights or scene.test_occluders:
+        out += [("no occluders", replace(scene, test_occluders=None)),
+                ("mapping lighting", replace(scene, test_lights=None)),
+                ("neither", replace(scene, test_lights=None, test_occluders=None))]
+    return out
+
+
 def render_family(scene: SceneDef) -> tuple[list[Frame], list[Frame]]:
     """Render mapping frames (static geometry, default lighting) and query frames (with the
     family's query lighting and occluders)."""
