@@ -5,7 +5,12 @@ Evaluates one map of that family (as `acesel-bench` made it) on its queries re-r
 ways: as benchmarked, without the pedestrian boxes, under the mapping lighting, and with
 neither. Same poses, same map; prints localized count, % within 10 cm / 10° and the median.
 
+`--queries N` evaluates N queries instead of the family's 30: the room and the mapping frames
+do not depend on the query count (they are drawn first), so the map still fits, and more
+queries shrink the binomial noise (about 9 points at 30 queries, 4 at 150).
+
     python scripts/lighting_occluders_split.py MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
+                                               [--queries N]
 """
 from __future__ import annotations
 
@@ -26,8 +31,10 @@ def main() -> int:
     p.add_argument("--encoder", default=None)
     p.add_argument("--scene-seed", type=int, default=7)
     p.add_argument("--height", type=int, default=480)
+    p.add_argument("--queries", type=int, default=None, help="query count (default: the family's)")
     args = p.parse_args()
-    scene = build_family("lighting_occluders", seed=args.scene_seed, height=args.height)
+    scene = build_family("lighting_occluders", seed=args.scene_seed, n_test=args.queries,
+                         height=args.height)
     loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
     for name, s in query_conditions(scene):
         _, test = render_family(replace(s, train=s.train[:1]))  # render the queries only

@@ -198,6 +198,21 @@ def test_query_conditions_split_lighting_from_occluders():
     assert [n for n, _ in query_conditions(build_family("room_plain", seed=3, **SMALL))] == ["as benchmarked"]
 
 
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_mapping_frames_do_not_depend_on_the_query_count(name):
+    """A map trained on a family's frames can be evaluated on more queries of the same room
+    (scripts/lighting_occluders_split.py --queries): room and mapping poses are drawn first."""
+    a = build_family(name, seed=3, n_train=4, n_test=3, height=H)
+    b = build_family(name, seed=3, n_train=4, n_test=9, height=H)
+    assert len(b.test) == 9 and len(a.quads) == len(b.quads)
+    for qa, qb in zip(a.quads, b.quads):
+        np.testing.assert_array_equal(qa.origin, qb.origin)
+        np.testing.assert_array_equal(qa.u, qb.u)
+        np.testing.assert_array_equal(qa.texture, qb.texture)
+    np.testing.assert_array_equal(np.stack(a.train), np.stack(b.train))
+    assert not np.allclose(np.stack(a.test), np.stack(b.test[:3]))  # the queries are new
+
+
 def test_unknown_family_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="unknown scene family 'moon'"):
         generate_family("moon", tmp_path, seed=0, **SMALL)
