@@ -10,9 +10,11 @@ and 10 cm / 10°, and the median.
 do not depend on the query count (they are drawn first), so the map still fits, and more
 queries shrink the binomial noise (about 9 points at 30 queries, 4 at 150). `--family` evaluates a
 map of another family the same way (families without query conditions give one row).
+`--gates 30,50` adds rows for other inlier gates than the solver's (a pose is reported only with
+at least that many inliers), with the count of reported poses that are more than 50 cm / 10° off.
 
     python scripts/lighting_occluders_split.py MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
-                                               [--queries N] [--family lighting_occluders]
+                                               [--queries N] [--family lighting_occluders] [--gates 30,50]
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acesel_ros.cli.evaluate import evaluate  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402
+from acesel_ros.core.solver import SolverConfig  # noqa: E402
 from acesel_ros.data.scenes import build_family, query_conditions, render_family  # noqa: E402
 
 
@@ -37,18 +40,29 @@ def main() -> int:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--queries", type=int, default=None, help="query count (default: the family's)")
     p.add_argument("--family", default="lighting_occluders", help="the family the map was made on")
+    p.add_argument("--gates", default="", help="also report these inlier gates, e.g. 30,50")
     args = p.parse_args()
+    args.gates = [int(g) for g in args.gates.split(",") if g]
     scene = build_family(args.family, seed=args.scene_seed, n_test=args.queries, height=args.height)
-    loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
+    # solve with a gate of 4 inliers and apply the real gate afterwards: the gate only decides
+    # whether a pose is reported (core/solver.py), so the default-gate rows are exact
+    loc = Localizer(args.map, encoder_path=args.encoder, device="cpu", min_inliers=4)
+    default_gate = SolverConfig().min_inliers
     for name, s in query_conditions(scene):
         _, test = render_family(replace(s, train=s.train[:1]))  # render the queries only
-        _, errs, acc = evaluate(loc, test, progress=False)
+        rows, errs, _ = evaluate(loc, test, progress=False)
+        inliers = np.array([r["inliers"] for r in rows])
         rot, tr = np.array(errs).T
-        in_10cm_5deg = 100.0 * float(np.mean((tr < 0.10) & (rot < 5.0)))  # the issue's target
-        print(f"{name:17} localized {acc['localized']}/{acc['frames']}, within 5 cm / 5°: "
-              f"{acc['within_5cm_5deg_pct']:.1f} %, 10 cm / 5°: {in_10cm_5deg:.1f} %, "
-              f"10 cm / 10°: {acc['within_10cm_10deg_pct']:.1f} %, median "
-              f"{acc['median_trans_cm']:.1f} cm / {acc['median_rot_deg']:.2f}°", flush=True)
+        for gate in [default_gate, *sorted(set(args.gates) - {default_gate})]:
+            ok = np.isfinite(tr) & (inliers >= gate)
+            r, t = np.where(ok, rot, np.inf), np.where(ok, tr, np.inf)
+            pct = lambda m, d: 100.0 * float(np.mean((t < m) & (r < d)))  # noqa: E731
+            wrong = int(np.sum(ok & ~((t < 0.5) & (r < 10.0))))
+            label = name if gate == default_gate else f"  gate {gate}"
+            print(f"{label:17} localized {int(ok.sum())}/{len(rows)}, within 5 cm / 5°: "
+                  f"{pct(0.05, 5):.1f} %, 10 cm / 5°: {pct(0.10, 5):.1f} %, 10 cm / 10°: "
+                  f"{pct(0.10, 10):.1f} %, median {100 * np.median(t):.1f} cm / {np.median(r):.2f}°, "
+                  f"reported but > 50 cm or 10° off: {wrong}", flush=True)
     return 0
 
 
