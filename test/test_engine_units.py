@@ -152,6 +152,26 @@ def test_jitter_is_ace_brightness_then_contrast():
     assert out[5, 39] != 150 and not out[0].any()
 
 
+def test_shading_and_gamma_jitter_replay_their_draws():
+    cfg = preset("test")
+    img = np.full((30, 40), 100, np.uint8)
+    valid = np.ones_like(img, bool)
+    cfg.aug_shading = 0.5
+    out = jitter(img, valid, cfg, np.random.default_rng(5)).astype(int)
+    grid = np.random.default_rng(5).uniform(-0.5, 0.5, (3, 4))
+    # the image corners sit on the grid corners; the field is smooth in between
+    for (r, c), (gr, gc) in {(0, 0): (0, 0), (0, 39): (0, 3), (29, 0): (2, 0), (29, 39): (2, 3)}.items():
+        assert out[r, c] == int(min(255.0, 100 * np.exp(grid[gr, gc])) + 0.5)
+    spread = out.max() - out.min()  # no jumps at grid-cell borders, as nearest-cell gains would give
+    assert spread > 30 and np.abs(np.diff(out, axis=1)).max() < spread / 4
+    cfg.aug_shading, cfg.aug_gamma = 0.0, 0.4
+    ramp = np.tile(np.arange(0, 250, 25, dtype=np.uint8), (4, 1))
+    out = jitter(ramp, np.ones_like(ramp, bool), cfg, np.random.default_rng(6))
+    g = np.random.default_rng(6).uniform(0.6, 1.4)
+    np.testing.assert_array_equal(out, (255.0 * (ramp / 255.0) ** g + 0.5).astype(np.uint8))
+    assert out[0, 0] == 0 and g != 1.0
+
+
 def test_head_is_homogeneous_and_centred():
     head = RegressionHead(width=32, blocks=1, centre=(1.0, 2.0, 3.0))
     with torch.no_grad():

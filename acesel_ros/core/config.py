@@ -49,6 +49,9 @@ class MappingConfig:
     # from [1 - x, 1 + x] (0 = off)
     aug_brightness: float = 0.0
     aug_contrast: float = 0.0
+    # a smooth random gain field, log-gains in [-x, x] (0 = off), and a gamma in [1 - x, 1 + x]
+    aug_shading: float = 0.0
+    aug_gamma: float = 0.0
     head_width: int = 512
     head_blocks: int = 1
     use_depth: bool = True  # add the 3-D loss when the input carries depth
