@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.config import PRESETS, STRATEGIES, preset
+from ..core.config import DEFAULT_MAP_PRESET, PRESETS, STRATEGIES, preset
 from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
 from .common import add_common, run_main
 
@@ -15,7 +15,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="ACE-layout SCENE or folder, COLMAP model folder, or bag")
     p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
-    p.add_argument("--preset", choices=list(PRESETS), default="cpu")
+    p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
+                   help=f"mapping budget (default {DEFAULT_MAP_PRESET}; cpu: about 3x faster, "
+                        "less accurate; paper: ACE's, for a GPU)")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")

@@ -1,7 +1,9 @@
 """Mapping configuration as small dataclasses, and the presets, all in one place.
 
-`paper` is ACE's published setting (SPEC §6). `cpu` (the default) is sized by measurement
-to map a ~150-image scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md).
+`paper` is ACE's published setting (SPEC §6). `cpu` is sized by measurement to map a ~150-image
+scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md); the benchmarks and the demo use it.
+`cpu_long`, the default of `acesel-map`, trains the same head on 3x the buffer for 3x the
+iterations: about 3x the mapping time, and clearly better maps (docs/encoder.md, "mapping budget").
 `test` is a tiny setting for the test suite only.
 """
 from __future__ import annotations
@@ -71,14 +73,19 @@ class MappingConfig:
         return asdict(self)
 
 
+_CPU = dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
+            epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100)
 PRESETS = {
     "paper": {},
-    "cpu": dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
-                epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100),
+    "cpu": _CPU,
+    "cpu_long": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700},
     "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
                  epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,
                  attention_images=2),
 }
+
+
+DEFAULT_MAP_PRESET = "cpu_long"  # what `acesel-map` uses without --preset
 
 
 def preset(name: str = "cpu", **overrides) -> MappingConfig:
