@@ -3,7 +3,7 @@
 `paper` is ACE's published setting (SPEC §6). `cpu` is sized by measurement to map a ~150-image
 scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md); the benchmarks and the demo use it.
 `cpu_long`, the default of `acesel-map`, trains the same head on 3x the buffer for 3x the
-iterations: about 3x the mapping time, and clearly better maps (docs/encoder.md, "mapping budget").
+iterations: about 2.5x the mapping time, and clearly better maps (docs/encoder.md, "mapping budget").
 `test` is a tiny setting for the test suite only.
 """
 from __future__ import annotations
