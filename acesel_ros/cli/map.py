@@ -16,7 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
-                   help=f"mapping budget (default {DEFAULT_MAP_PRESET}; cpu: about 3x faster, "
+                   help=f"mapping budget (default {DEFAULT_MAP_PRESET}; cpu: about 2.5x faster, "
                         "less accurate; paper: ACE's, for a GPU)")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
