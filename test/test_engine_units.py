@@ -220,6 +220,20 @@ def test_presets_and_bad_config():
         preset("cpu", sampling={"strategy": "best"})
 
 
+def test_head_iterations_are_capped_by_epochs_of_the_buffer():
+    """max_iterations is a cap; `epochs` passes over the actual buffer is the other one. A
+    400 k buffer at 20 epochs of 5120 allows 1562 iterations, so `--set max_iterations=2700` on
+    the cpu buffer trains 1562, and 8100 on a 924 k buffer trains 3610."""
+    from acesel_ros.core.trainer import head_iterations
+    assert head_iterations(400_000, preset("cpu")) == 900
+    assert head_iterations(400_000, preset("cpu", max_iterations=2700)) == 1562
+    assert head_iterations(924_271, preset("cpu_long")) == 2700
+    assert head_iterations(924_271, preset("cpu_long", max_iterations=8100)) == 3610
+    assert head_iterations(924_271, preset("cpu_long", max_iterations=0)) == 3610
+    assert head_iterations(100, preset("cpu")) == 20  # batch shrinks to the buffer: 20 epochs
+    assert head_iterations(1, preset("cpu", epochs=0.01)) == 1
+
+
 def test_kmeans_separates_two_clusters():
     rng = np.random.default_rng(0)
     pts = np.vstack([rng.normal(0, 0.1, (20, 3)), rng.normal(10, 0.1, (30, 3))])
@@ -243,6 +257,7 @@ def test_ensemble_of_two_heads_end_to_end(tmp_path):
     summary = train_map(read_ace_folder(scene, "train"), tmp_path / "m.acesel", cfg, progress=False)
     assert len(summary["heads"]) == 2 and sum(h["frames"] for h in summary["heads"]) == 24
     assert all(h["frames"] > 0 for h in summary["heads"])
+    assert [h["iterations"] for h in summary["heads"]] == [40, 40]  # the cap, not 100 epochs
     tensors, meta = mapfile.load_map(tmp_path / "m.acesel")
     assert meta["num_heads"] == 2 and len(meta["cluster_centres"]) == 2
     assert {k.split(".")[0] for k in tensors} == {"attention", "head0", "head1"}

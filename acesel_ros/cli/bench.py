@@ -299,7 +299,7 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
              for k in ("encoder_ms", "head_ms", "ransac_ms")}
     label = {"encoder": Path(run["encoder"]).name} if run.get("encoder") else {}
     return {**run, **label, "scene": scene.name, "depth": bool(s["with_depth"]), "frames_train": len(train),
-            "frames_test": acc["frames"], "iterations": cfg.max_iterations, "buffer": s["buffer"],
+            "frames_test": acc["frames"], "iterations": max(h["iterations"] for h in s["heads"]), "buffer": s["buffer"],
             "map_s": round(map_s, 1), "map_mb": round(s["map_bytes"] / 1e6, 3),
             "localized_pct": round(100.0 * acc["localized"] / max(1, acc["frames"]), 1),
             "med_rot_deg": round(acc["median_rot_deg"], 3), "med_trans_cm": round(acc["median_trans_cm"], 2),
@@ -441,8 +441,8 @@ def families_mode(args) -> int:
     cfg = preset(runs[0]["preset"], **overrides(args))
     print(f"acesel-bench: {len(runs)} runs ({len({run_key(r) for r in runs})} distinct); budget per run: "
           f"preset {runs[0]['preset']}: {cfg.image_height} px, buffer {cfg.buffer_size}, "
-          f"{cfg.max_iterations or 'epoch'} "
-          f"iterations x batch {cfg.batch_size} per head, attention warm-up {cfg.attention_iterations} "
+          f"{f'up to {cfg.max_iterations}' if cfg.max_iterations else 'all'} iterations x batch "
+          f"{cfg.batch_size} per head ({cfg.epochs:g} epochs of the buffer at most), attention warm-up {cfg.attention_iterations} "
           f"iterations (attention strategies)", flush=True)
     from ..core.encoder import load_encoder
 

@@ -53,7 +53,8 @@ def _main(argv) -> int:
     t = s["time_s"]
     print(f"map: {out} ({s['map_bytes'] / 1e6:.1f} MB) from {s['frames']} frames"
           f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
-          f"{len(s['heads'])} head(s), buffer {s['buffer']}; time {t['total']:.0f} s "
+          f"{len(s['heads'])} head(s), buffer {s['buffer']}, "
+          f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations; time {t['total']:.0f} s "
           f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}); "
           f"plots in {plots}")
     return 0

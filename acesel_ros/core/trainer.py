@@ -108,6 +108,13 @@ def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, d
     return att, curve
 
 
+def head_iterations(n: int, cfg: MappingConfig) -> int:
+    """Head iterations on an n-feature buffer: `epochs` passes over it, at most `max_iterations`
+    (0 = no cap). So `max_iterations` only counts where the buffer holds enough epochs' worth."""
+    iters = max(1, int(cfg.epochs * n / max(1, min(cfg.batch_size, n))))
+    return min(iters, cfg.max_iterations) if cfg.max_iterations else iters
+
+
 def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
                device, rng: np.random.Generator, progress: bool = True, desc: str = "head"):
     """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10))."""
@@ -117,9 +124,7 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
     head = RegressionHead(width=cfg.head_width, blocks=cfg.head_blocks, centre=centre).to(device)
     n = len(buf)
     bs = min(cfg.batch_size, n)
-    iters = max(1, int(cfg.epochs * n / bs))
-    if cfg.max_iterations:
-        iters = min(iters, cfg.max_iterations)
+    iters = head_iterations(n, cfg)
     opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
@@ -206,7 +211,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         for name, v in head.state_dict().items():
             tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).cpu().contiguous()
         heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
-                           "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
+                           "iterations": head_iterations(len(sub), config), "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
         for name, v in att.state_dict().items():
             tensors[f"attention.{name}"] = v.float().cpu().contiguous()
