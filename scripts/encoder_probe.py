@@ -9,11 +9,18 @@ true position. This is what the regression head relies on, measured without a he
 seeds, so it separates encoders in seconds and with little noise; relocalization
 (`acesel-bench --encoders`) stays the verdict.
 
+With `--scene-wide` a query cell is looked up instead among the cells of *all* mapping frames
+(every `--stride`-th), and the lookup is right when the best cell's surface point lies within
+`--radius` (10 cm) of the query cell's. That is the head's real task: one coordinate per
+feature for the whole scene, so a pattern repeated elsewhere in the room (the same texture on
+two walls) counts against the encoder here, where the per-frame probe cannot see it.
+
 `lighting_occluders` is probed four ways (`scenes.query_conditions`: as benchmarked, no
 occluders, mapping lighting, neither), like scripts/lighting_occluders_split.py.
 
     python scripts/encoder_probe.py --encoders A.safetensors,B.safetensors \
-        [--families room_plain,lighting_occluders] [--scene-seed 7] [--height 360]
+        [--families room_plain,lighting_occluders] [--scene-seed 7] [--height 360] \
+        [--scene-wide [--stride 2] [--radius 0.1]]
 """
 from __future__ import annotations
 
@@ -26,7 +33,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acesel_ros.cli.pretrain import nn_match_accuracy  # noqa: E402
-from acesel_ros.core.encoder import load_encoder, normalise_grey  # noqa: E402
+from acesel_ros.core.encoder import feature_centres, load_encoder, normalise_grey  # noqa: E402
+from acesel_ros.core.prepared import backproject  # noqa: E402
 from acesel_ros.data.pairs import correspondences  # noqa: E402
 from acesel_ros.data.scenes import build_family, query_conditions, render_view  # noqa: E402
 
@@ -76,6 +84,51 @@ def probe(model, scene, pairs, n_points: int = 400, seed: int = 0) -> tuple[floa
     return 100.0 * right / max(1, total), total
 
 
+def mapping_cells(model, scene, mapping: dict, stride: int):
+    """Features (N x C, unit norm) and world points (N x 3) of the depth-valid cells of every
+    `stride`-th mapping frame; renders the frames missing from `mapping`."""
+    feats, points = [], []
+    for j in range(0, len(scene.train), stride):
+        if j not in mapping:
+            mapping[j] = render_view(scene.quads, scene.train[j], scene.K, scene.height, scene.width, None)
+        img, depth = mapping[j]
+        f, xyz, ok = cell_points(model, img, depth, scene.K, scene.train[j])
+        feats.append(f[ok])
+        points.append(xyz[ok])
+    return torch.cat(feats), torch.cat(points)
+
+
+def cell_points(model, img, depth, K, c2w):
+    """Unit-norm features (N x C), world points (N x 3) and depth validity (N) of an image's cells."""
+    f = model(normalise_grey(torch.from_numpy(img)[None, None]))[0]
+    c, hf, wf = f.shape
+    centres = feature_centres(hf, wf).reshape(-1, 2).numpy()
+    xyz, ok = backproject(centres, depth, K, c2w)
+    return (torch.nn.functional.normalize(f.reshape(c, -1).T, dim=1), torch.from_numpy(xyz),
+            torch.from_numpy(ok))
+
+
+def scene_probe(model, scene, mapping: dict, stride: int = 2, radius: float = 0.1,
+                n_points: int = 400, seed: int = 0) -> tuple[float, int]:
+    """Percentage of query cells whose best match among all mapping cells lies within `radius`
+    metres of their own surface point, and how many cells were looked up."""
+    rng = np.random.default_rng(seed)
+    bank, bank_xyz = mapping_cells(model, scene, mapping, stride)
+    right, total = 0, 0
+    for i, T in enumerate(scene.test):
+        quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
+        light = scene.test_lights[i] if scene.test_lights else None
+        qi, qd = render_view(quads, T, scene.K, scene.height, scene.width, light)
+        f, xyz, ok = cell_points(model, qi, qd, scene.K, T)
+        idx = np.nonzero(ok.numpy())[0]
+        if len(idx) > n_points:
+            idx = rng.choice(idx, n_points, replace=False)
+        best = (f[idx] @ bank.T).argmax(1)
+        right += int((torch.linalg.norm(bank_xyz[best] - xyz[idx], dim=1) < radius).sum())
+        total += len(idx)
+    return 100.0 * right / max(1, total), total
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--encoders", required=True, help="comma-separated weight files")
@@ -83,6 +136,10 @@ def main() -> int:
     p.add_argument("--scene-seed", type=int, default=7)
     p.add_argument("--height", type=int, default=360)
     p.add_argument("--queries", type=int, default=30)
+    p.add_argument("--scene-wide", action="store_true",
+                   help="look each query cell up among all mapping frames' cells (see above)")
+    p.add_argument("--stride", type=int, default=2, help="--scene-wide: every n-th mapping frame")
+    p.add_argument("--radius", type=float, default=0.1, help="--scene-wide: right within this (m)")
     args = p.parse_args()
     torch.set_grad_enabled(False)
     encoders = [(Path(e).name, load_encoder(e)[0]) for e in args.encoders.split(",")]
@@ -92,8 +149,11 @@ def main() -> int:
         scene = build_family(fam, seed=args.scene_seed, n_test=args.queries, height=args.height)
         mapping: dict = {}
         for name, s in query_conditions(scene):
-            pairs = render_pairs(s, mapping)
-            cells = [probe(m, s, pairs) for _, m in encoders]
+            if args.scene_wide:
+                cells = [scene_probe(m, s, mapping, args.stride, args.radius) for _, m in encoders]
+            else:
+                pairs = render_pairs(s, mapping)
+                cells = [probe(m, s, pairs) for _, m in encoders]
             print(f"| {fam} | {name} | " + " | ".join(f"{a:.1f} % of {n}" for a, n in cells) + " |",
                   flush=True)
     return 0
