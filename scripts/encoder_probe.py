@@ -11,7 +11,8 @@ seeds, so it separates encoders in seconds and with little noise; relocalization
 
 With `--scene-wide` a query cell is looked up instead among the cells of *all* mapping frames
 (every `--stride`-th), and the lookup is right when the best cell's surface point lies within
-`--radius` (10 cm) of the query cell's. That is the head's real task: one coordinate per
+`--radius` (10 cm) of the query cell's; cells whose point no mapping cell comes that close to
+(occluders, surfaces never mapped) are left out. That is the head's real task: one coordinate per
 feature for the whole scene, so a pattern repeated elsewhere in the room (the same texture on
 two walls) counts against the encoder here, where the per-frame probe cannot see it.
 
@@ -123,6 +124,12 @@ def scene_probe(model, scene, mapping: dict, stride: int = 2, radius: float = 0.
         idx = np.nonzero(ok.numpy())[0]
         if len(idx) > n_points:
             idx = rng.choice(idx, n_points, replace=False)
+        # only cells whose surface point was mapped (an occluder or a surface no mapping frame
+        # saw has no right answer)
+        mapped = (torch.cdist(xyz[idx], bank_xyz).min(1).values < radius).numpy()
+        idx = idx[mapped]
+        if len(idx) == 0:
+            continue
         best = (f[idx] @ bank.T).argmax(1)
         right += int((torch.linalg.norm(bank_xyz[best] - xyz[idx], dim=1) < radius).sum())
         total += len(idx)

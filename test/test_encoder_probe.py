@@ -37,7 +37,19 @@ def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
         assert n > 300 and pct > 99.0  # the query cell itself is in the bank, at similarity 1
         noise, _ = probe.scene_probe(_Noise(), same, {}, stride=1, n_points=200)
     assert noise < 10.0
-    # every 2nd mapping frame only: frames 1 and 3 are no longer in the bank
+
+
+def test_scene_wide_probe_leaves_out_unmapped_cells():
+    """Occluders were never mapped: their cells are not counted, so with identical views and
+    occluders the probe still finds every counted cell."""
+    probe = _probe_module()
+    torch.manual_seed(0)
+    scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
+    occluded = replace(scene, train=scene.test, test_lights=None)  # mapped from the query poses
     with torch.no_grad():
-        half, _ = probe.scene_probe(FastEncoder().eval(), same, {}, stride=2, n_points=200)
-    assert 55.0 < half < 80.0  # queries 0 and 2 find themselves, query 1 (mostly) not
+        pct, n = probe.scene_probe(FastEncoder().eval(), occluded, {}, stride=1, n_points=200)
+        _, n_all = probe.scene_probe(FastEncoder().eval(), replace(occluded, test_occluders=None),
+                                     {}, stride=1, n_points=200)
+    # counted, the occluder cells (about a third of these views) would pull it to about 65 %;
+    # cells next to an occluder still see it in their receptive field, hence not 100 %
+    assert pct > 85.0 and n < 0.85 * n_all
