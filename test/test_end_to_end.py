@@ -90,3 +90,24 @@ def test_bad_inputs_exit_2_with_one_line(mapped, tmp_path):
     assert not (tmp_path / "p.csv").exists()
     r = cli("map", scene, "--output", tmp_path / "m.acesel", "--preset", "nope")
     assert r.returncode == 2
+
+
+def test_map_set_overrides_the_preset(tmp_path):
+    """`acesel-map --set FIELD=VALUE` changes the preset's field; the map records it and the
+    iterations actually trained. A field that is not one is a one-line error and no map."""
+    from acesel_ros.core import mapfile
+
+    scene = generate_scene(tmp_path / "s", seed=4, n_train=6, n_test=1, height=120)
+    out = tmp_path / "m.acesel"
+    r = cli("map", scene, "--output", out, "--preset", "test", "--quiet", "--no-depth",
+            "--set", "buffer_size=6000", "--set", "max_iterations=7", "--set", "head_width=64")
+    assert r.returncode == 0, r.stderr
+    assert "7 head iterations" in r.stdout
+    _, meta = mapfile.load_map(out)
+    assert meta["head_width"] == 64 and meta["config"]["buffer_size"] == 6000
+    assert meta["config"]["use_depth"] is False and meta["summary"]["heads"][0]["iterations"] == 7
+    bad = tmp_path / "bad.acesel"
+    for item in ("colour=red", "use_depth=true", "head_width"):
+        r = cli("map", scene, "--output", bad, "--preset", "test", "--set", item)
+        assert r.returncode == 2 and f"--set '{item}'" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and not bad.exists()

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bench_report as rep
-from .common import run_main, write_text_atomic
+from .common import run_main, settings, write_text_atomic
 
 SIGMAS = "0.1,0.2,0.3,0.4,0.5"
 GAMMAS = "5,7"
@@ -250,24 +250,6 @@ def smoke(args) -> dict:
     """Preset fields shrunk for every run (smoke runs): head iterations, buffer size."""
     out = {"max_iterations": args.iterations, "buffer_size": args.buffer}
     return {k: v for k, v in out.items() if v}
-
-
-def settings(args) -> dict:
-    """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false)."""
-    from ..core.config import MappingConfig
-    from ..core.errors import InputError
-
-    known = set(MappingConfig.__dataclass_fields__) - {"sampling", "loss", "seed", "heads", "device"}
-    out = {}
-    for item in getattr(args, "set", None) or []:
-        key, sep, text = item.partition("=")
-        if not sep or key not in known:
-            raise InputError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(known))}")
-        try:
-            out[key] = json.loads(text)
-        except ValueError:
-            out[key] = text
-    return out
 
 
 def overrides(args) -> dict:

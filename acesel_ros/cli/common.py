@@ -1,6 +1,8 @@
-"""What every command shares: exit codes (SPEC §3), one-line errors, atomic text output."""
+"""What every command shares: exit codes (SPEC §3), one-line errors, atomic text output,
+`--set FIELD=VALUE` config overrides."""
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
@@ -49,3 +51,23 @@ def add_common(parser) -> None:
                         help="encoder weights (.safetensors, or ACE's .pt); default: the shipped one")
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def settings(args) -> dict:
+    """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false).
+    FIELD is a MappingConfig field, except the nested sampling/loss settings and those with a
+    flag of their own (seed, heads, device, use_depth: --no-depth)."""
+    from ..core.config import MappingConfig
+
+    known = set(MappingConfig.__dataclass_fields__) - {"sampling", "loss", "seed", "heads", "device",
+                                                       "use_depth"}
+    out = {}
+    for item in getattr(args, "set", None) or []:
+        key, sep, text = item.partition("=")
+        if not sep or key not in known:
+            raise InputError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(known))}")
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            out[key] = text
+    return out

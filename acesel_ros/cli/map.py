@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..core.config import DEFAULT_MAP_PRESET, PRESETS, STRATEGIES, preset
 from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
-from .common import add_common, run_main
+from .common import add_common, run_main, settings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
                    help=f"mapping budget (default {DEFAULT_MAP_PRESET}; cpu: about 2.5x faster, "
                         "less accurate; paper: ACE's, for a GPU)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="change a field of the preset (repeatable), e.g. more head training: "
+                        "--set max_iterations=8100 --set epochs=60 (docs/encoder.md)")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")
@@ -34,7 +37,7 @@ def _main(argv) -> int:
 
     args = build_parser().parse_args(argv)
     cfg = preset(args.preset, heads=args.heads, seed=args.seed, device=args.device,
-                 use_depth=not args.no_depth, sampling={"strategy": args.sampling})
+                 use_depth=not args.no_depth, sampling={"strategy": args.sampling}, **settings(args))
     if is_bag(args.input):
         from ..data.rosbag import format_summary, read_bag_frames
 
