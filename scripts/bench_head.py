@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""What a wider regression head costs on this machine: training time per iteration, and the
+query time of finished maps.
+
+    python scripts/bench_head.py --widths 256,512 [--threads 1] [--iterations 60]
+    python scripts/bench_head.py --maps A.acesel,B.acesel --scene SCENE [--queries 12] [--threads 2]
+
+Training: the project's head, loss and optimiser on random features shaped like a `cpu_long`
+buffer (900 000 x 512, batch 5120); the first 10 iterations are not timed. Queries: median
+`Localizer.localize` time over the first `--queries` test frames of an ACE-layout scene, with
+the stage timings. Stop other jobs first: the figures are wall-clock.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from acesel_ros.core.config import preset  # noqa: E402
+from acesel_ros.core.head import RegressionHead  # noqa: E402
+from acesel_ros.core.loss import reprojection_loss  # noqa: E402
+
+
+def train_ms(width: int, iterations: int, n: int = 900_000, frames: int = 120) -> float:
+    cfg = preset("cpu_long", head_width=width)
+    g = torch.Generator().manual_seed(0)
+    feats = torch.randn(n, 512, generator=g).half()
+    pix = torch.rand(n, 2, generator=g) * 400
+    fidx = torch.randint(0, frames, (n,), generator=g)
+    K = torch.tensor([[300.0, 0, 240], [0, 300.0, 180], [0, 0, 1]]).expand(frames, 3, 3).contiguous()
+    w2c = torch.cat([torch.eye(3).expand(frames, 3, 3),
+                     torch.tensor([0, 0, 3.0]).expand(frames, 3).unsqueeze(-1)], 2).contiguous()
+    gt, gtv = torch.randn(n, 3, generator=g), torch.rand(n, generator=g) > 0.1
+    head = RegressionHead(width=width)
+    opt = torch.optim.AdamW(head.parameters(), lr=1e-3)
+    bs, total = cfg.batch_size, 0.0
+    for it in range(iterations + 10):
+        t0 = time.perf_counter()
+        b = torch.randint(0, n, (bs,), generator=g)
+        loss, _ = reprojection_loss(head(feats[b].float()), pix[b], K[fidx[b]], w2c[fidx[b]], 0.5,
+                                    cfg.loss, gt[b], gtv[b])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if it >= 10:
+            total += time.perf_counter() - t0
+    return 1000.0 * total / iterations
+
+
+def query_ms(map_path: str, scene: str, queries: int):
+    from acesel_ros.core.localizer import Localizer
+    from acesel_ros.data.ace_layout import read_ace_folder
+
+    frames = [(f.load_image(), f.K) for f in read_ace_folder(scene, "test")[:queries]]
+    loc = Localizer(map_path)
+    loc.localize(*frames[0])  # warm-up
+    times, stages = [], []
+    for img, K in frames:
+        t0 = time.perf_counter()
+        r = loc.localize(img, K)
+        times.append(1000.0 * (time.perf_counter() - t0))
+        stages.append(r.timings)
+    return float(np.median(times)), {k: float(np.median([s[k] for s in stages])) for k in stages[0]}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--widths", default=None, help="comma list of head widths to time in training")
+    p.add_argument("--iterations", type=int, default=60)
+    p.add_argument("--maps", default=None, help="comma list of maps to time on --scene's queries")
+    p.add_argument("--scene", default=None)
+    p.add_argument("--queries", type=int, default=12)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(f"torch threads: {torch.get_num_threads()}")
+    for w in (args.widths.split(",") if args.widths else []):
+        print(f"train  width {int(w):4d}: {train_ms(int(w), args.iterations):7.1f} ms per iteration of 5120")
+    if args.maps and not args.scene:
+        p.error("--maps needs --scene")
+    for m in (args.maps.split(",") if args.maps else []):
+        med, st = query_ms(m, args.scene, args.queries)
+        print(f"query  {Path(m).name}: median {med:.1f} ms (" +
+              ", ".join(f"{k} {v:.1f}" for k, v in st.items()) + ")")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
