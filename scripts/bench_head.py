@@ -5,8 +5,8 @@ query time of finished maps.
     python scripts/bench_head.py --widths 256,512 [--threads 1] [--iterations 60]
     python scripts/bench_head.py --maps A.acesel,B.acesel --scene SCENE [--queries 12] [--threads 2]
 
-Training: the project's head, loss and optimiser on random features shaped like a `cpu_long`
-buffer (900 000 x 512, batch 5120); the first 10 iterations are not timed. Queries: median
+Training: the mapping trainer's `train_head` on random features shaped like a `cpu_long`
+buffer (900 000 x 512, batch 5120), after an untimed 10-iteration run. Queries: median
 `Localizer.localize` time over the first `--queries` test frames of an ACE-layout scene, with
 the stage timings. Stop other jobs first: the figures are wall-clock.
 """
@@ -21,35 +21,29 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from acesel_ros.core.buffer import Buffer  # noqa: E402
 from acesel_ros.core.config import preset  # noqa: E402
-from acesel_ros.core.head import RegressionHead  # noqa: E402
-from acesel_ros.core.loss import reprojection_loss  # noqa: E402
+from acesel_ros.core.prepared import PreparedFrame  # noqa: E402
+from acesel_ros.core.trainer import train_head  # noqa: E402
 
 
 def train_ms(width: int, iterations: int, n: int = 900_000, frames: int = 120) -> float:
-    cfg = preset("cpu_long", head_width=width)
+    """Milliseconds per iteration of `train_head` (the mapping trainer's own loop) on random
+    features: a 10-iteration run first, then the timed run of `iterations`."""
     g = torch.Generator().manual_seed(0)
-    feats = torch.randn(n, 512, generator=g).half()
-    pix = torch.rand(n, 2, generator=g) * 400
-    fidx = torch.randint(0, frames, (n,), generator=g)
-    K = torch.tensor([[300.0, 0, 240], [0, 300.0, 180], [0, 0, 1]]).expand(frames, 3, 3).contiguous()
-    w2c = torch.cat([torch.eye(3).expand(frames, 3, 3),
-                     torch.tensor([0, 0, 3.0]).expand(frames, 3).unsqueeze(-1)], 2).contiguous()
-    gt, gtv = torch.randn(n, 3, generator=g), torch.rand(n, generator=g) > 0.1
-    head = RegressionHead(width=width)
-    opt = torch.optim.AdamW(head.parameters(), lr=1e-3)
-    bs, total = cfg.batch_size, 0.0
-    for it in range(iterations + 10):
+    buf = Buffer(feats=torch.randn(n, 512, generator=g).half(), pix=torch.rand(n, 2, generator=g) * 400,
+                 frame=torch.randint(0, frames, (n,), generator=g), gt=torch.randn(n, 3, generator=g),
+                 gt_valid=torch.rand(n, generator=g) > 0.1)
+    c2w = np.eye(4)
+    c2w[2, 3] = -3.0  # the points are about 3 m in front of every camera
+    K = np.array([[300.0, 0, 240], [0, 300.0, 180], [0, 0, 1]])
+    posed = [PreparedFrame(f"f{i}", np.zeros((1, 1), np.uint8), K, c2w, None) for i in range(frames)]
+    rng = np.random.default_rng(0)
+    for its in (10, iterations):
+        cfg = preset("cpu_long", head_width=width, max_iterations=its)
         t0 = time.perf_counter()
-        b = torch.randint(0, n, (bs,), generator=g)
-        loss, _ = reprojection_loss(head(feats[b].float()), pix[b], K[fidx[b]], w2c[fidx[b]], 0.5,
-                                    cfg.loss, gt[b], gtv[b])
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        if it >= 10:
-            total += time.perf_counter() - t0
-    return 1000.0 * total / iterations
+        train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), rng, progress=False)
+    return 1000.0 * (time.perf_counter() - t0) / iterations
 
 
 def query_ms(map_path: str, scene: str, queries: int):

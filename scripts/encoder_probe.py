@@ -60,11 +60,15 @@ def render_pairs(scene, mapping: dict):
         j = nearest_mapping(scene, T)
         if j not in mapping:
             mapping[j] = render_view(scene.quads, scene.train[j], scene.K, scene.height, scene.width, None)
-        quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
-        light = scene.test_lights[i] if scene.test_lights else None
-        qi, qd = render_view(quads, T, scene.K, scene.height, scene.width, light)
-        out.append((qi, qd, *mapping[j], T, scene.train[j]))
+        out.append((*render_query(scene, i), *mapping[j], T, scene.train[j]))
     return out
+
+
+def render_query(scene, i: int):
+    """(image, depth) of query i under the scene's query lighting, with its occluders."""
+    quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
+    light = scene.test_lights[i] if scene.test_lights else None
+    return render_view(quads, scene.test[i], scene.K, scene.height, scene.width, light)
 
 
 def probe(model, scene, pairs, n_points: int = 400, seed: int = 0) -> tuple[float, int]:
@@ -109,18 +113,16 @@ def cell_points(model, img, depth, K, c2w):
             torch.from_numpy(ok))
 
 
-def scene_probe(model, scene, mapping: dict, stride: int = 2, radius: float = 0.1,
-                n_points: int = 400, seed: int = 0) -> tuple[float, int]:
-    """Percentage of query cells whose best match among all mapping cells lies within `radius`
-    metres of their own surface point, and how many cells were looked up."""
+def scene_probe(model, scene, bank, radius: float = 0.1, n_points: int = 400,
+                seed: int = 0) -> tuple[float, int]:
+    """Percentage of query cells whose best match among the mapping cells `bank` (from
+    `mapping_cells`, same model) lies within `radius` metres of their own surface point, and
+    how many cells were looked up."""
     rng = np.random.default_rng(seed)
-    bank, bank_xyz = mapping_cells(model, scene, mapping, stride)
+    bank, bank_xyz = bank
     right, total = 0, 0
     for i, T in enumerate(scene.test):
-        quads = scene.quads + (scene.test_occluders[i] if scene.test_occluders else [])
-        light = scene.test_lights[i] if scene.test_lights else None
-        qi, qd = render_view(quads, T, scene.K, scene.height, scene.width, light)
-        f, xyz, ok = cell_points(model, qi, qd, scene.K, T)
+        f, xyz, ok = cell_points(model, *render_query(scene, i), scene.K, T)
         idx = np.nonzero(ok.numpy())[0]
         if len(idx) > n_points:
             idx = rng.choice(idx, n_points, replace=False)
@@ -155,9 +157,11 @@ def main() -> int:
     for fam in args.families.split(","):
         scene = build_family(fam, seed=args.scene_seed, n_test=args.queries, height=args.height)
         mapping: dict = {}
+        # the mapping frames are the same under every query condition: one bank per encoder
+        banks = [mapping_cells(m, scene, mapping, args.stride) for _, m in encoders] if args.scene_wide else []
         for name, s in query_conditions(scene):
             if args.scene_wide:
-                cells = [scene_probe(m, s, mapping, args.stride, args.radius) for _, m in encoders]
+                cells = [scene_probe(m, s, b, args.radius) for (_, m), b in zip(encoders, banks)]
             else:
                 pairs = render_pairs(s, mapping)
                 cells = [probe(m, s, pairs) for _, m in encoders]

@@ -33,9 +33,10 @@ def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
     scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
     same = replace(scene, test=scene.train[:3], test_lights=None, test_occluders=None)
     with torch.no_grad():
-        pct, n = probe.scene_probe(FastEncoder().eval(), same, {}, stride=1, n_points=200)
+        enc = FastEncoder().eval()
+        pct, n = probe.scene_probe(enc, same, probe.mapping_cells(enc, same, {}, 1), n_points=200)
         assert n > 300 and pct > 99.0  # the query cell itself is in the bank, at similarity 1
-        noise, _ = probe.scene_probe(_Noise(), same, {}, stride=1, n_points=200)
+        noise, _ = probe.scene_probe(_Noise(), same, probe.mapping_cells(_Noise(), same, {}, 1), n_points=200)
     assert noise < 10.0
 
 
@@ -47,9 +48,10 @@ def test_scene_wide_probe_leaves_out_unmapped_cells():
     scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
     occluded = replace(scene, train=scene.test, test_lights=None)  # mapped from the query poses
     with torch.no_grad():
-        pct, n = probe.scene_probe(FastEncoder().eval(), occluded, {}, stride=1, n_points=200)
-        _, n_all = probe.scene_probe(FastEncoder().eval(), replace(occluded, test_occluders=None),
-                                     {}, stride=1, n_points=200)
+        enc = FastEncoder().eval()
+        bank = probe.mapping_cells(enc, occluded, {}, 1)
+        pct, n = probe.scene_probe(enc, occluded, bank, n_points=200)
+        _, n_all = probe.scene_probe(enc, replace(occluded, test_occluders=None), bank, n_points=200)
     # counted, the occluder cells (about a third of these views) would pull it to about 65 %;
     # cells next to an occluder still see it in their receptive field, hence not 100 %
     assert pct > 85.0 and n < 0.85 * n_all

@@ -211,7 +211,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         for name, v in head.state_dict().items():
             tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).cpu().contiguous()
         heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
-                           "iterations": head_iterations(len(sub), config), "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
+                           "iterations": curve[-1][0] + 1,  # the curve always logs the last one
+                           "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
         for name, v in att.state_dict().items():
             tensors[f"attention.{name}"] = v.float().cpu().contiguous()
