@@ -208,12 +208,16 @@ def test_encoder_interface_and_roundtrip(tmp_path):
 def test_presets_and_bad_config():
     assert preset("paper").buffer_size == 8_000_000 and preset("paper").batch_size == 5120
     assert preset("cpu", sampling={"strategy": "edge"}).sampling.strategy == "edge"
-    # cpu_long is cpu with 3x the buffer and 3x the iterations, nothing else; acesel-map's default
+    # cpu_long is cpu with 3x the buffer and 3x the iterations, nothing else; cpu_wide, acesel-map's
+    # default, is cpu_long with the paper's head width, nothing else
     short, long_ = preset("cpu").to_dict(), preset("cpu_long").to_dict()
+    wide = preset("cpu_wide").to_dict()
     assert {k for k in short if short[k] != long_[k]} == {"buffer_size", "max_iterations"}
     assert (long_["buffer_size"], long_["max_iterations"]) == (3 * short["buffer_size"], 3 * short["max_iterations"])
+    assert {k for k in long_ if long_[k] != wide[k]} == {"head_width"}
+    assert wide["head_width"] == preset("paper").head_width == 512
     from acesel_ros.cli.map import build_parser
-    assert build_parser().parse_args(["in", "--output", "m"]).preset == "cpu_long"
+    assert build_parser().parse_args(["in", "--output", "m"]).preset == "cpu_wide"
     with pytest.raises(InputError, match="preset"):
         preset("fast")
     with pytest.raises(InputError, match="sampling"):

@@ -2,8 +2,11 @@
 
 `paper` is ACE's published setting (SPEC §6). `cpu` is sized by measurement to map a ~150-image
 scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md); the benchmarks and the demo use it.
-`cpu_long`, the default of `acesel-map`, trains the same head on 3x the buffer for 3x the
-iterations: about 2.5x the mapping time, and clearly better maps (docs/encoder.md, "mapping budget").
+`cpu_long` trains the same head on 3x the buffer for 3x the iterations: about 2.5x the mapping
+time, and clearly better maps (docs/encoder.md, "mapping budget"). `cpu_wide`, the default of
+`acesel-map`, is `cpu_long` with the paper's 512-wide head: about 1.45x `cpu_long`'s mapping time,
+a 3.2 MB map, and better maps where the scene is textured and the queries see other lighting or
+occluders (docs/encoder.md, "Session 5" and "Session 6").
 `test` is a tiny setting for the test suite only.
 """
 from __future__ import annotations
@@ -79,13 +82,14 @@ PRESETS = {
     "paper": {},
     "cpu": _CPU,
     "cpu_long": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700},
+    "cpu_wide": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700, "head_width": 512},
     "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
                  epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,
                  attention_images=2),
 }
 
 
-DEFAULT_MAP_PRESET = "cpu_long"  # what `acesel-map` uses without --preset
+DEFAULT_MAP_PRESET = "cpu_wide"  # what `acesel-map` uses without --preset
 
 
 def preset(name: str = "cpu", **overrides) -> MappingConfig:
