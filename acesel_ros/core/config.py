@@ -78,11 +78,12 @@ class MappingConfig:
 
 _CPU = dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
             epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100)
+_CPU_LONG = {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700}
 PRESETS = {
     "paper": {},
     "cpu": _CPU,
-    "cpu_long": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700},
-    "cpu_wide": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700, "head_width": 512},
+    "cpu_long": _CPU_LONG,
+    "cpu_wide": {**_CPU_LONG, "head_width": 512},
     "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
                  epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,
                  attention_images=2),
