@@ -12,9 +12,12 @@ queries shrink the binomial noise (about 9 points at 30 queries, 4 at 150). `--f
 map of another family the same way (families without query conditions give one row).
 `--gates 30,50` adds rows for other inlier gates than the solver's (a pose is reported only with
 at least that many inliers), with the count of reported poses that are more than 50 cm / 10° off.
+`--model-height H` encodes the queries at H px instead of the map's own height (the localizer's
+`image_height`), to measure what a finer query grid buys.
 
     python scripts/lighting_occluders_split.py MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
                                                [--queries N] [--family lighting_occluders] [--gates 30,50]
+                                               [--model-height 480]
 """
 from __future__ import annotations
 
@@ -41,12 +44,15 @@ def main() -> int:
     p.add_argument("--queries", type=int, default=None, help="query count (default: the family's)")
     p.add_argument("--family", default="lighting_occluders", help="the family the map was made on")
     p.add_argument("--gates", default="", help="also report these inlier gates, e.g. 30,50")
+    p.add_argument("--model-height", type=int, default=None,
+                   help="encode queries at this height (default: the map's)")
     args = p.parse_args()
     args.gates = [int(g) for g in args.gates.split(",") if g]
     scene = build_family(args.family, seed=args.scene_seed, n_test=args.queries, height=args.height)
     # solve with a gate of 4 inliers and apply the real gate afterwards: the gate only decides
     # whether a pose is reported (core/solver.py), so the default-gate rows are exact
-    loc = Localizer(args.map, encoder_path=args.encoder, device="cpu", min_inliers=4)
+    loc = Localizer(args.map, encoder_path=args.encoder, device="cpu", min_inliers=4,
+                    image_height=args.model_height)
     default_gate = SolverConfig().min_inliers
     for name, s in query_conditions(scene):
         _, test = render_family(replace(s, train=s.train[:1]))  # render the queries only
