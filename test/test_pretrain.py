@@ -31,7 +31,7 @@ def test_correspondences_see_the_same_surface_point():
     K, poses = scene["K"], scene["poses"]
     checked = 0
     for a, b in ((a, b) for a in range(6) for b in range(6) if a != b):
-        cells, pix = correspondences(scene, a, b, 200, rng)
+        cells, pix, world = correspondences(scene, a, b, 200, rng, with_world=True)
         if len(cells) < 10:
             continue
         da, db = scene["depths"][a].astype(np.float32), scene["depths"][b].astype(np.float32)
@@ -39,6 +39,7 @@ def test_correspondences_see_the_same_surface_point():
         wa = _world(K, poses[a], pa, da[pa[:, 1].astype(int), pa[:, 0].astype(int)])
         ib = np.round(pix).astype(int)
         wb = _world(K, poses[b], pix.astype(float), db[ib[:, 1], ib[:, 0]])
+        assert np.allclose(world, wa, atol=1e-3)  # the returned 3-D points are A's cell points
         err = np.linalg.norm(wa - wb, axis=1)
         # depth of B read at the rounded pixel: a few cm on a slanted wall at most
         assert np.median(err) < 0.03, (a, b, np.median(err))
@@ -70,6 +71,43 @@ def test_pair_loss_equals_hand_computed_infonce():
     assert loss.item() == pytest.approx(0.5 * (ce(s) + ce(s.T)), rel=1e-5)
     assert loss.item() > 0.3  # not a trivially separable case
     assert acc.item() == pytest.approx(np.mean(s.argmax(1) == np.arange(4)))
+
+
+def test_soft_target_infonce_equals_hand_computed_and_spares_near_points():
+    torch.manual_seed(1)
+    fa = torch.randn(8, 2, 3)
+    fb = fa + 0.8 * torch.randn(8, 2, 3)
+    cells = torch.tensor([[0, 0], [0, 1], [1, 2]])
+    pix = torch.stack([cells[:, 1] * 8 + 3.5, cells[:, 0] * 8 + 3.5], 1).float()
+    world = torch.tensor([[0.0, 0, 0], [0.03, 0, 0], [2.0, 0, 0]])  # points 0 and 1 3 cm apart
+    loss, acc = pretrain.pair_loss(fa, fb, cells, pix, temp=0.5, world=world, sigma=0.05)
+    a = fa[:, cells[:, 0], cells[:, 1]].T.numpy().astype(np.float64)
+    b = fb[:, cells[:, 0], cells[:, 1]].T.numpy().astype(np.float64)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    s = a @ b.T / 0.5
+    w = np.exp(-np.array([[0, 0.03, 2], [0.03, 0, 1.97], [2, 1.97, 0]]) ** 2 / (2 * 0.05 ** 2))
+    w /= w.sum(1, keepdims=True)
+    assert w[0, 1] == pytest.approx(np.exp(-0.18) / (1 + np.exp(-0.18)))  # 0.455: half a positive
+    assert w[0, 2] < 1e-300  # 2 m away: a pure negative
+
+    def soft_ce(m):
+        logp = m - np.log(np.exp(m).sum(1, keepdims=True))
+        return -np.mean((w * logp).sum(1))
+
+    assert loss.item() == pytest.approx(0.5 * (soft_ce(s) + soft_ce(s.T)), rel=1e-5)
+    hard, acc_hard = pretrain.pair_loss(fa, fb, cells, pix, temp=0.5)
+    assert acc.item() == acc_hard.item()  # accuracy still counts the exact point only
+    # features that make the two near points identical are what the soft loss prefers
+    # over the one-hot loss: it costs less there than the one-hot loss does
+    fb2 = fb.clone()
+    fb2[:, 0, 1] = fb2[:, 0, 0]
+    soft2, _ = pretrain.pair_loss(fa, fb2, cells, pix, temp=0.5, world=world, sigma=0.05)
+    hard2, _ = pretrain.pair_loss(fa, fb2, cells, pix, temp=0.5)
+    assert hard2.item() - hard.item() > soft2.item() - loss.item()
+    # sigma -> 0 is the one-hot loss
+    tiny, _ = pretrain.pair_loss(fa, fb, cells, pix, temp=0.5, world=world, sigma=1e-4)
+    assert tiny.item() == pytest.approx(hard.item(), rel=1e-5)
 
 
 def test_nn_match_accuracy_counts_lookups_within_one_cell():

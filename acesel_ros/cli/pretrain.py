@@ -44,6 +44,10 @@ def parse_args(argv):
     p.add_argument("--pairs", type=int, default=6, help="view pairs per step")
     p.add_argument("--points", type=int, default=384, help="correspondences per pair")
     p.add_argument("--temperature", type=float, default=0.07)
+    p.add_argument("--soft-sigma", type=float, default=0.0,
+                   help="metres; > 0 makes InfoNCE's targets soft: each point's target is spread "
+                        "over the sampled points by a Gaussian of their 3-D distance, so that "
+                        "neighbouring surface points are not pushed apart (0 = one-hot targets)")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--ckpt-every", type=int, default=100)
     p.add_argument("--device", default="auto")
@@ -63,14 +67,24 @@ def sample_pair(scene: dict, rng: np.random.Generator, n: int):
     nv = scene["images"].shape[0]
     for _ in range(20):
         a, b = rng.choice(nv, 2, replace=False)
-        cells, pix = correspondences(scene, a, b, n, rng)
+        cells, pix, world = correspondences(scene, a, b, n, rng, with_world=True)
         if len(cells) >= min(48, n):
-            return a, b, cells, pix
+            return a, b, cells, pix, world
     return None
 
 
-def pair_loss(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torch.Tensor, temp: float):
-    """Symmetric InfoNCE between A's cells and B's bilinearly sampled features; returns (loss, acc)."""
+def soft_targets(world: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Row-stochastic targets over the sampled points: w_ij ~ exp(-|X_i - X_j|^2 / (2 sigma^2))."""
+    d2 = torch.cdist(world, world).square()
+    return torch.softmax(-d2 / (2 * sigma ** 2), dim=1)
+
+
+def pair_loss(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torch.Tensor, temp: float,
+              world: torch.Tensor | None = None, sigma: float = 0.0):
+    """Symmetric InfoNCE between A's cells and B's bilinearly sampled features; returns (loss, acc).
+
+    With `world` (m x 3, the points' 3-D positions) and `sigma` > 0 the targets are soft
+    (`soft_targets`); top-1 accuracy still counts the exact point only."""
     c, hf, wf = fb.shape
     da = fa[:, cells[:, 0], cells[:, 1]].T  # m x C
     gx = (pix[:, 0] - 3.5) / 8.0  # pixel -> feature index (cell centre 8j + 3.5)
@@ -80,7 +94,11 @@ def pair_loss(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torc
     da, db = F.normalize(da, dim=1), F.normalize(db, dim=1)
     logits = da @ db.T / temp
     target = torch.arange(len(da), device=da.device)
-    loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
+    if sigma > 0 and world is not None:
+        soft = soft_targets(world, sigma)  # symmetric distances: the same targets both ways
+        loss = 0.5 * (F.cross_entropy(logits, soft) + F.cross_entropy(logits.T, soft))
+    else:
+        loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
     acc = (logits.argmax(1) == target).float().mean()
     return loss, acc
 
@@ -104,19 +122,21 @@ def batch_loss(model, scenes, rng, args, device, augment=True):
         got = sample_pair(scene, rng, args.points)
         if got is None:
             continue
-        a, b, cells, pix = got
+        a, b, cells, pix, world = got
         ia, ib = scene["images"][a], scene["images"][b]
         if augment:
             ia, ib = photometric_augment(ia, rng), photometric_augment(ib, rng)
         imgs += [ia, ib]
-        metas.append((torch.from_numpy(cells).long().to(device), torch.from_numpy(pix).to(device)))
+        metas.append((torch.from_numpy(cells).long().to(device), torch.from_numpy(pix).to(device),
+                      torch.from_numpy(world).to(device)))
     if not metas:
         return None
     x = normalise_grey(torch.from_numpy(np.stack(imgs))[:, None].to(device))
     feats = model(x)
     losses, accs = [], []
-    for k, (cells, pix) in enumerate(metas):
-        loss, acc = pair_loss(feats[2 * k], feats[2 * k + 1], cells, pix, args.temperature)
+    sigma = getattr(args, "soft_sigma", 0.0)
+    for k, (cells, pix, world) in enumerate(metas):
+        loss, acc = pair_loss(feats[2 * k], feats[2 * k + 1], cells, pix, args.temperature, world, sigma)
         losses.append(loss)
         accs.append(acc)
     return torch.stack(losses).mean(), torch.stack(accs).mean()
@@ -151,7 +171,9 @@ def plot_curve(log_path: Path, png: Path):
 def card(args, step: int, t0: float) -> dict:
     """Metadata stored with exported weights (what made them)."""
     return {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
-            "objective": "dense InfoNCE on rendered correspondences", "textures": args.textures,
+            "objective": "dense InfoNCE on rendered correspondences"
+                         + (f", soft targets sigma {args.soft_sigma} m" if args.soft_sigma > 0 else ""),
+            "textures": args.textures,
             "init": Path(args.init).name if args.init else "random", "rooms": args.scenes}
 
 

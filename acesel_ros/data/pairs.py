@@ -50,11 +50,12 @@ def load_or_render(cache: Path, seed: int, n_views: int, height: int, width: int
 
 
 def correspondences(scene: dict, a: int, b: int, n: int, rng: np.random.Generator,
-                    stride: int = 8, tol: float = 0.02):
+                    stride: int = 8, tol: float = 0.02, with_world: bool = False):
     """Feature cells of view a and where their surface point lands in view b.
 
     Returns (cells_a (m, 2) int (row, col), pix_b (m, 2) float (x, y)) for up to n cells
-    whose point is visible (not occluded, in front, inside) in view b.
+    whose point is visible (not occluded, in front, inside) in view b; with `with_world`,
+    also the points themselves (m, 3) float32, world frame, metres.
     """
     K, Ta, Tb = scene["K"], scene["poses"][a], scene["poses"][b]
     da = scene["depths"][a].astype(np.float32)
@@ -83,7 +84,10 @@ def correspondences(scene: dict, a: int, b: int, n: int, rng: np.random.Generato
     idx = idx[vis]
     if idx.size > n:
         idx = rng.choice(idx, n, replace=False)
-    return np.stack([rows[idx], cols[idx]], 1), uv[:, idx].T.astype(np.float32)
+    cells, pix = np.stack([rows[idx], cols[idx]], 1), uv[:, idx].T.astype(np.float32)
+    if with_world:
+        return cells, pix, world[:, idx].T.astype(np.float32)
+    return cells, pix
 
 
 def photometric_augment(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
