@@ -6,6 +6,8 @@ the same surface point than to the features of B at every other sampled point. V
 differ in position, orientation, intrinsics and lighting, so what is rewarded is a
 descriptor that is distinctive per surface point and stable across viewpoint and light,
 which is what a scene coordinate head needs (docs/encoder.md gives the reasoning).
+`--soft-sigma S` spreads each point's target over the sampled points within a few S of
+it in 3-D, so that neighbouring surface points are not pushed apart (docs/encoder.md).
 
 Resumable: `OUT/ckpt.pt` (tensors only, loaded with weights_only=True) is written every
 `--ckpt-every` steps; rerunning the same command continues. `--export` writes the
