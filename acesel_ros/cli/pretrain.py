@@ -95,13 +95,11 @@ def pair_loss(fa: torch.Tensor, fb: torch.Tensor, cells: torch.Tensor, pix: torc
     db = F.grid_sample(fb[None], grid, align_corners=False, mode="bilinear")[0, :, 0].T
     da, db = F.normalize(da, dim=1), F.normalize(db, dim=1)
     logits = da @ db.T / temp
-    target = torch.arange(len(da), device=da.device)
-    if sigma > 0 and world is not None:
-        soft = soft_targets(world, sigma)  # symmetric distances: the same targets both ways
-        loss = 0.5 * (F.cross_entropy(logits, soft) + F.cross_entropy(logits.T, soft))
-    else:
-        loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
-    acc = (logits.argmax(1) == target).float().mean()
+    index = torch.arange(len(da), device=da.device)
+    # soft targets come from symmetric distances, so the same targets serve both directions
+    target = soft_targets(world, sigma) if sigma > 0 and world is not None else index
+    loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
+    acc = (logits.argmax(1) == index).float().mean()
     return loss, acc
 
 
@@ -136,9 +134,9 @@ def batch_loss(model, scenes, rng, args, device, augment=True):
     x = normalise_grey(torch.from_numpy(np.stack(imgs))[:, None].to(device))
     feats = model(x)
     losses, accs = [], []
-    sigma = getattr(args, "soft_sigma", 0.0)
     for k, (cells, pix, world) in enumerate(metas):
-        loss, acc = pair_loss(feats[2 * k], feats[2 * k + 1], cells, pix, args.temperature, world, sigma)
+        loss, acc = pair_loss(feats[2 * k], feats[2 * k + 1], cells, pix, args.temperature, world,
+                              args.soft_sigma)
         losses.append(loss)
         accs.append(acc)
     return torch.stack(losses).mean(), torch.stack(accs).mean()
