@@ -131,6 +131,25 @@ def test_set_changes_every_run_and_is_reported():
     assert "smoke run" not in md
 
 
+def test_set_nested_sampling_field_reaches_the_config():
+    from acesel_ros.cli.common import merge_settings
+    from acesel_ros.core.config import preset
+    from acesel_ros.core.errors import InputError
+
+    args = _args("--families", "room_plain", "--set", "sampling.random_share=0.3", "--set", "max_iterations=7")
+    assert bench.settings(args) == {"sampling": {"random_share": 0.3}, "max_iterations": 7}
+    kw = merge_settings(bench.overrides(args), {"sampling": {"strategy": "edge", "sigma": 0.2}})
+    cfg = preset("cpu", **kw)
+    assert (cfg.sampling.strategy, cfg.sampling.sigma, cfg.sampling.random_share) == ("edge", 0.2, 0.3)
+    assert cfg.max_iterations == 7 and cfg.sampling.gamma_px == 7.0
+    # plan() takes --set sampling fields as its base (the run labels show them)
+    runs = bench.plan(_args("--families", "room_plain", "--set", "sampling.sigma=0.2"))
+    assert {r["sigma"] for r in runs} == {0.2}
+    for bad in ("sampling.strategy=random", "sampling.nope=1", "loss.x=2"):
+        with pytest.raises(InputError, match="--set"):
+            bench.settings(_args("--families", "room_plain", "--set", bad))
+
+
 def test_plan_encoders_experiment(tmp_path):
     a, b = tmp_path / "enc_a.safetensors", tmp_path / "enc_b.safetensors"
     a.write_bytes(b"x")

@@ -14,7 +14,7 @@ from acesel_ros.core.errors import InputError
 from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.loss import per_prediction_loss, reprojection_loss, tau
 from acesel_ros.core.sampling import (attention_edge_cells, candidate_cells, edge_cells,
-                                      sample_cells, top_fraction)
+                                      mixed_sample, sample_cells, top_fraction)
 from acesel_ros.core.trainer import kmeans
 
 
@@ -117,6 +117,33 @@ def test_top_fraction_and_edge_sampler():
     rng = np.random.default_rng(0)
     picked = sample_cells(cells, 3, rng)
     assert len(picked) == 3 and all(cells[r, c] for r, c in picked)
+
+
+def test_mixed_sample_adds_the_random_share_from_outside_the_mask():
+    valid = np.ones((10, 10), bool)
+    valid[9] = False                                  # last row outside the warped image
+    mask = np.zeros((10, 10), bool)
+    mask[0, :] = True                                 # 10 strategy cells
+    rng = np.random.default_rng(0)
+    # few strategy cells: all 10 are taken, plus round(10 * 0.3 / 0.7) = 4 from outside
+    cells = mixed_sample(mask, valid, 1024, 0.3, rng)
+    inside = mask[cells[:, 0], cells[:, 1]]
+    assert len(cells) == 14 and inside.sum() == 10 and len({tuple(c) for c in cells}) == 14
+    assert valid[cells[:, 0], cells[:, 1]].all()      # never an invalid cell
+    # many strategy cells: n = 20 splits 15 / 5 at share 0.25
+    big = np.zeros((10, 10), bool)
+    big[:6] = True
+    cells = mixed_sample(big, valid, 20, 0.25, rng)
+    assert len(cells) == 20 and big[cells[:, 0], cells[:, 1]].sum() == 15
+    # share 0 is exactly the strategy's own sampler (same draws)
+    a = mixed_sample(big, valid, 20, 0.0, np.random.default_rng(5))
+    b = sample_cells(big, 20, np.random.default_rng(5))
+    assert (a == b).all()
+    # nothing outside the mask: only the mask's cells
+    cells = mixed_sample(valid, valid, 30, 0.5, rng)
+    assert len(cells) == 15 and valid[cells[:, 0], cells[:, 1]].all()
+    with pytest.raises(InputError, match="random_share"):
+        preset("cpu", sampling={"random_share": 1.0})
 
 
 def test_augment_affine_maps_pixels_back_exactly():

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bench_report as rep
-from .common import run_main, settings, write_text_atomic
+from .common import merge_settings, run_main, settings, write_text_atomic
 
 SIGMAS = "0.1,0.2,0.3,0.4,0.5"
 GAMMAS = "5,7"
@@ -70,7 +70,8 @@ def build_parser():
     fam.add_argument("--encoder-strategy", default="attention_edge")
     fam.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                      help="change a MappingConfig field for every run (repeatable), e.g. "
-                          "--set attention_iterations=300: for variants of the method at equal budget")
+                          "--set attention_iterations=300 or --set sampling.random_share=0.3: for "
+                          "variants of the method at equal budget")
     fam.add_argument("--report-only", action="store_true",
                      help="train nothing: report the plan's finished runs (in --out/runs) and list the missing")
     fam.add_argument("--fresh", action="store_true", help="retrain runs already in --out/runs")
@@ -167,7 +168,7 @@ def plan(args) -> list[dict]:
                          f"got {', '.join(presets)}")
     pname = presets[0]
     seeds = _list(args.seeds, "seeds", int)
-    base = SamplingConfig()
+    base = SamplingConfig(**settings(args).get("sampling", {}))  # --set sampling.sigma=... etc.
     runs = []
 
     def add(experiment, family, strategy, heads=1, sigma=base.sigma, gamma=base.gamma_px, encoder=None):
@@ -267,9 +268,10 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
 
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
-    cfg = preset(run["preset"], seed=run["seed"], heads=run["heads"], use_depth=not args.no_depth,
-                 device=args.device, sampling={"strategy": run["strategy"], "sigma": run["sigma"],
-                                               "gamma_px": run["gamma"]}, **overrides(args))
+    # the run's own strategy, sigma and gamma win over --set (whose sampling fields plan() used)
+    cfg = preset(run["preset"], **merge_settings(overrides(args), dict(
+        seed=run["seed"], heads=run["heads"], use_depth=not args.no_depth, device=args.device,
+        sampling={"strategy": run["strategy"], "sigma": run["sigma"], "gamma_px": run["gamma"]})))
     map_path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     encoder = run.get("encoder") or args.encoder

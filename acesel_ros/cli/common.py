@@ -56,18 +56,39 @@ def add_common(parser) -> None:
 def settings(args) -> dict:
     """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false).
     FIELD is a MappingConfig field, except the nested sampling/loss settings and those with a
-    flag of their own (seed, heads, device, use_depth: --no-depth)."""
-    from ..core.config import MappingConfig
+    flag of their own (seed, heads, device, use_depth: --no-depth); `sampling.FIELD` and
+    `loss.FIELD` set a field of the nested SamplingConfig / LossConfig (not `sampling.strategy`,
+    which has its own flag) and come back as a nested dict: {"sampling": {FIELD: VALUE}}."""
+    from ..core.config import LossConfig, MappingConfig, SamplingConfig
 
     known = set(MappingConfig.__dataclass_fields__) - {"sampling", "loss", "seed", "heads", "device",
                                                        "use_depth"}
-    out = {}
+    known |= {f"sampling.{f}" for f in SamplingConfig.__dataclass_fields__ if f != "strategy"}
+    known |= {f"loss.{f}" for f in LossConfig.__dataclass_fields__}
+    out: dict = {}
     for item in getattr(args, "set", None) or []:
         key, sep, text = item.partition("=")
         if not sep or key not in known:
             raise InputError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(known))}")
         try:
-            out[key] = json.loads(text)
+            value = json.loads(text)
         except ValueError:
-            out[key] = text
+            value = text
+        group, dot, field = key.partition(".")
+        if dot:
+            out.setdefault(group, {})[field] = value
+        else:
+            out[key] = value
+    return out
+
+
+def merge_settings(base: dict, extra: dict) -> dict:
+    """`base` config keyword arguments updated by `extra` (from `settings`); the nested
+    `sampling` / `loss` dicts are merged field by field, `extra` winning."""
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = {**out[key], **value}
+        else:
+            out[key] = value
     return out

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..core.config import DEFAULT_MAP_PRESET, PRESETS, STRATEGIES, preset
 from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
-from .common import add_common, run_main, settings
+from .common import add_common, merge_settings, run_main, settings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper: ACE's, for a GPU)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
-                        "--set max_iterations=8100 --set epochs=60 (docs/encoder.md)")
+                        "--set max_iterations=8100 --set epochs=60 (docs/encoder.md); nested fields as "
+                        "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")
@@ -37,8 +38,9 @@ def _main(argv) -> int:
     from ..data.inputs import frames_from_path
 
     args = build_parser().parse_args(argv)
-    cfg = preset(args.preset, heads=args.heads, seed=args.seed, device=args.device,
-                 use_depth=not args.no_depth, sampling={"strategy": args.sampling}, **settings(args))
+    cfg = preset(args.preset, **merge_settings(
+        dict(heads=args.heads, seed=args.seed, device=args.device, use_depth=not args.no_depth,
+             sampling={"strategy": args.sampling}), settings(args)))
     if is_bag(args.input):
         from ..data.rosbag import format_summary, read_bag_frames
 

@@ -17,7 +17,7 @@ import torch
 from .config import MappingConfig
 from .encoder import STRIDE, feature_centres, normalise_grey
 from .prepared import PreparedFrame, backproject
-from .sampling import candidate_cells, sample_cells
+from .sampling import candidate_cells, mixed_sample
 
 
 @dataclass
@@ -114,7 +114,8 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
                 with torch.no_grad():
                     scores = attention(feats[None])[0][0].float().cpu().numpy()
             mask = candidate_cells(cfg.sampling.strategy, img, scores, hf, wf, cfg.sampling, valid)
-            cells = sample_cells(mask, min(per_image, target - have), rng)
+            cells = mixed_sample(mask, valid, min(per_image, target - have),
+                                 cfg.sampling.random_share, rng)
             if len(cells) == 0:
                 continue
             aug_pix = centres[cells[:, 0], cells[:, 1]]

@@ -25,6 +25,9 @@ class SamplingConfig:
     gamma_px: float = 7.0  # widen the attention ∩ edge mask by this radius (pixels)
     canny_low: float = 50.0
     canny_high: float = 150.0
+    # share of each image's buffer samples drawn uniformly from the valid cells the strategy
+    # leaves out (0 = the strategy alone, the paper's setting); see docs/encoder.md, "Session 10"
+    random_share: float = 0.0
 
 
 @dataclass
@@ -110,6 +113,8 @@ def preset(name: str = "cpu", **overrides) -> MappingConfig:
     if cfg.sampling.strategy not in STRATEGIES:
         raise InputError(f"--sampling: unknown strategy {cfg.sampling.strategy!r} "
                          f"(choose from {', '.join(STRATEGIES)})")
+    if not 0.0 <= cfg.sampling.random_share < 1.0:
+        raise InputError(f"sampling.random_share: must lie in [0, 1), got {cfg.sampling.random_share}")
     if cfg.attention_unknown_depth not in ("loss", "max"):
         raise InputError(f"attention_unknown_depth: 'loss' or 'max', got {cfg.attention_unknown_depth!r}")
     if cfg.heads < 1:

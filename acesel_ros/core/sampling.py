@@ -5,7 +5,8 @@
 - `edge`: cells whose 8x8 pixel block holds a Canny edge of the mapping image.
 - `attention_edge`: pixels that are both Canny edges and inside a top-sigma attention cell,
   widened by a disc of radius gamma px; a cell is kept when its centre pixel is covered.
-All masks are boolean h x w over the stride-8 feature grid.
+All masks are boolean h x w over the stride-8 feature grid. `mixed_sample` adds a share of
+cells drawn uniformly from outside a strategy's mask (`SamplingConfig.random_share`).
 """
 from __future__ import annotations
 
@@ -93,3 +94,16 @@ def sample_cells(mask: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarr
     if idx.size > n:
         idx = rng.choice(idx, n, replace=False)
     return np.stack(np.unravel_index(idx, mask.shape), 1)
+
+
+def mixed_sample(mask: np.ndarray, valid: np.ndarray, n: int, share: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Up to n distinct cells: a (1 - share) part from `mask`, and a `share` part drawn uniformly
+    from the valid cells outside it, so that the random part is `share` of what is taken
+    (as far as the cells outside allow). share = 0 is `sample_cells(mask, n, rng)`."""
+    if share <= 0.0:
+        return sample_cells(mask, n, rng)
+    inside = sample_cells(mask, min(int(mask.sum()), int(round(n * (1.0 - share)))), rng)
+    n_out = min(n - len(inside), int(round(len(inside) * share / (1.0 - share))))
+    outside = sample_cells(valid & ~mask, max(n_out, 0), rng)
+    return np.concatenate([inside, outside]).astype(np.int64)
