@@ -3,23 +3,13 @@ right when its surface point is within the radius. Checked on queries placed exa
 mapping poses (every cell finds itself) and with features that carry no information."""
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import replace
-from pathlib import Path
 
 import torch
 
 from acesel_ros.core.encoder import FastEncoder
 from acesel_ros.data.scenes import build_family
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "encoder_probe.py"
-
-
-def _probe_module():
-    spec = importlib.util.spec_from_file_location("encoder_probe", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from script_modules import identical_views_scene, load_script
 
 
 class _Noise(torch.nn.Module):
@@ -28,10 +18,9 @@ class _Noise(torch.nn.Module):
 
 
 def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
-    probe = _probe_module()
+    probe = load_script("encoder_probe")
     torch.manual_seed(0)
-    scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
-    same = replace(scene, test=scene.train[:3], test_lights=None, test_occluders=None)
+    same = identical_views_scene()
     with torch.no_grad():
         enc = FastEncoder().eval()
         pct, n = probe.scene_probe(enc, same, probe.mapping_cells(enc, same, {}, 1), n_points=200)
@@ -43,7 +32,7 @@ def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
 def test_scene_wide_probe_leaves_out_unmapped_cells():
     """Occluders were never mapped: their cells are not counted, so with identical views and
     occluders the probe still finds every counted cell."""
-    probe = _probe_module()
+    probe = load_script("encoder_probe")
     torch.manual_seed(0)
     scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
     occluded = replace(scene, train=scene.test, test_lights=None)  # mapped from the query poses

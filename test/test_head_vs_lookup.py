@@ -3,23 +3,11 @@ edge and other cells. Checked with an oracle head (the cells' true points), a he
 the origin for every cell, and queries placed exactly at mapping poses."""
 from __future__ import annotations
 
-import importlib.util
-from dataclasses import replace
-from pathlib import Path
 
 import torch
 
 from acesel_ros.core.encoder import FastEncoder
-from acesel_ros.data.scenes import build_family
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "head_vs_lookup.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("head_vs_lookup", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from script_modules import identical_views_scene, load_script
 
 
 class _ListHead:
@@ -33,10 +21,9 @@ class _ListHead:
 
 
 def test_head_and_lookup_scores_the_same_cells():
-    hv = _module()
+    hv = load_script("head_vs_lookup")
     torch.manual_seed(0)
-    scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
-    same = replace(scene, test=scene.train[:3], test_lights=None, test_occluders=None)
+    same = identical_views_scene()
     with torch.no_grad():
         enc = FastEncoder().eval()
         bank = hv.probe.mapping_cells(enc, same, {}, 1)
