@@ -105,7 +105,11 @@ def mapping_cells(model, scene, mapping: dict, stride: int):
 
 def cell_points(model, img, depth, K, c2w):
     """Unit-norm features (N x C), world points (N x 3) and depth validity (N) of an image's cells."""
-    f = model(normalise_grey(torch.from_numpy(img)[None, None]))[0]
+    return feature_points(model(normalise_grey(torch.from_numpy(img)[None, None]))[0], depth, K, c2w)
+
+
+def feature_points(f, depth, K, c2w):
+    """`cell_points` of an image already encoded: f is its C x h x w feature map."""
     c, hf, wf = f.shape
     centres = feature_centres(hf, wf).reshape(-1, 2).numpy()
     xyz, ok = backproject(centres, depth, K, c2w)

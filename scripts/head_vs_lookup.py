@@ -18,7 +18,6 @@ the head, the features hold the answer and the head does not recover it.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -27,14 +26,12 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+import encoder_probe as probe  # noqa: E402
 from acesel_ros.core.config import SamplingConfig  # noqa: E402
 from acesel_ros.core.encoder import normalise_grey  # noqa: E402
 from acesel_ros.core.sampling import canny_pixels, edge_cells  # noqa: E402
 from acesel_ros.data.scenes import build_family, query_conditions  # noqa: E402
-
-_spec = importlib.util.spec_from_file_location("encoder_probe", ROOT / "scripts" / "encoder_probe.py")
-probe = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(probe)
 
 KINDS = ("all", "edge", "other")
 
@@ -48,8 +45,8 @@ def head_and_lookup(model, head, scene, bank, radius: float = 0.1, n_points: int
     out = {k: [0, 0, 0] for k in KINDS}
     for i, T in enumerate(scene.test):
         img, depth = probe.render_query(scene, i)
-        f, xyz, ok = probe.cell_points(model, img, depth, scene.K, T)
-        fmap = model(normalise_grey(torch.from_numpy(img)[None, None]))
+        fmap = model(normalise_grey(torch.from_numpy(img)[None, None]))  # encoded once, for both
+        f, xyz, ok = probe.feature_points(fmap[0], depth, scene.K, T)
         pred = head.predict_map(fmap).reshape(-1, 3).double()
         hf, wf = fmap.shape[-2:]
         edge = edge_cells(canny_pixels(img, SamplingConfig()), hf, wf).reshape(-1)

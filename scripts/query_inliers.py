@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acesel_ros.core.frames import resize_to_height, to_grey  # noqa: E402
 from acesel_ros.core.geometry import invert, pose_error  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402
-from acesel_ros.core.solver import SolverConfig, reprojection_residuals, solve_pose  # noqa: E402
+from acesel_ros.core.solver import _inliers, solve_pose  # noqa: E402
 from acesel_ros.data.scenes import build_family, query_conditions, render_family  # noqa: E402
 
 
@@ -34,8 +34,7 @@ def inlier_count(c2w: np.ndarray, pix: np.ndarray, xyz: np.ndarray, K: np.ndarra
                  threshold_px: float = 10.0) -> int:
     """Cells in front of the camera c2w whose coordinate reprojects within the threshold."""
     w2c = invert(c2w)
-    r, z = reprojection_residuals(w2c[:3, :3], w2c[:3, 3], pix, xyz, K)
-    return int(np.sum((z > 0) & (np.einsum("ij,ij->i", r, r) < threshold_px ** 2)))
+    return int(_inliers(w2c[:3, :3], w2c[:3, 3], pix, xyz, K, threshold_px).sum())
 
 
 def main() -> int:

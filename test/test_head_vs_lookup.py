@@ -3,7 +3,6 @@ edge and other cells. Checked with an oracle head (the cells' true points), a he
 the origin for every cell, and queries placed exactly at mapping poses."""
 from __future__ import annotations
 
-
 import torch
 
 from acesel_ros.core.encoder import FastEncoder
