@@ -23,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60 (docs/encoder.md); nested fields as "
                         "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2")
+    p.add_argument("--minutes", type=float, default=None, metavar="N",
+                   help="wall-clock budget of the whole run: the buffer and the head iterations are "
+                        "sized from the speed measured on this machine (default: the preset's)")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")
@@ -38,9 +41,11 @@ def _main(argv) -> int:
     from ..data.inputs import frames_from_path
 
     args = build_parser().parse_args(argv)
-    cfg = preset(args.preset, **merge_settings(
-        dict(heads=args.heads, seed=args.seed, device=args.device, use_depth=not args.no_depth,
-             sampling={"strategy": args.sampling}), settings(args)))
+    base = dict(heads=args.heads, seed=args.seed, device=args.device, use_depth=not args.no_depth,
+                sampling={"strategy": args.sampling})
+    if args.minutes is not None:
+        base["minutes"] = args.minutes
+    cfg = preset(args.preset, **merge_settings(base, settings(args)))
     if is_bag(args.input):
         from ..data.rosbag import format_summary, read_bag_frames
 
@@ -61,6 +66,7 @@ def _main(argv) -> int:
           f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
           f"{len(s['heads'])} head(s), buffer {s['buffer']}, "
           f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations; time {t['total']:.0f} s "
+          f"{'' if not s['budget_s'] else '(budget ' + format(s['budget_s'], '.0f') + ' s) '}"
           f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}); "
           f"plots in {plots}")
     return 0

@@ -86,17 +86,21 @@ def encode(encoder, grey: np.ndarray, device) -> torch.Tensor:
 
 
 def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingConfig, device,
-                rng: np.random.Generator, progress: bool = True) -> Buffer:
-    """Fill the buffer by passes over the (shuffled) frames until full or 50 passes."""
+                rng: np.random.Generator, progress: bool = True, stop_at: float | None = None) -> Buffer:
+    """Fill the buffer by passes over the (shuffled) frames until full or 50 passes, or, with
+    `stop_at` (a time.time() value), until then, but never before one full pass."""
+    import time
+
     from tqdm import tqdm
 
     per_image = cfg.samples_per_image
     target = cfg.buffer_size
-    chunks, have = [], 0
+    chunks, have, out_of_time = [], 0, False
     bar = tqdm(total=target, desc="buffer", unit="feat", disable=not progress, leave=False)
     for _pass in range(50):
         for fi in rng.permutation(len(frames)):
-            if have >= target:
+            out_of_time = stop_at is not None and _pass > 0 and time.time() > stop_at
+            if have >= target or out_of_time:
                 break
             pf = frames[fi]
             img, A, valid_px = augment(pf.grey, cfg, rng)
@@ -131,7 +135,7 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
                            torch.from_numpy(gt_valid)))
             have += len(cells)
             bar.update(len(cells))
-        if have >= target:
+        if have >= target or out_of_time:
             break
     bar.close()
     return Buffer(*[torch.cat([c[k] for c in chunks]) for k in range(5)])

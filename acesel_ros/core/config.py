@@ -62,6 +62,9 @@ class MappingConfig:
     aug_gamma: float = 0.0
     head_width: int = 512
     head_blocks: int = 1
+    # train the head on PCA-whitened features projected to this many dimensions, folded back
+    # into the first layer afterwards (0 = raw features); see core/whitening.py
+    whiten_dims: int = 0
     use_depth: bool = True  # add the 3-D loss when the input carries depth
     attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
     attention_images: int = 2  # whole feature maps per warm-up step
@@ -69,6 +72,12 @@ class MappingConfig:
     # cells whose coordinate is unknown (no depth: sky, holes) in an image that has depth: "loss"
     # scores them by their loss like any cell; "max" scores them as the image's worst cell
     attention_unknown_depth: str = "loss"
+    # wall-clock budget of the whole mapping run (0 = none: the buffer and iterations above).
+    # With one, the buffer fills for `fill_share` of the time left after the attention warm-up
+    # (at most `buffer_size`), and the head trains for what then remains, its iteration count
+    # set from the speed measured on this machine (at most `epochs` passes over the buffer)
+    minutes: float = 0.0
+    fill_share: float = 0.3
     heads: int = 1
     seed: int = 0
     device: str = "auto"
@@ -117,6 +126,12 @@ def preset(name: str = "cpu", **overrides) -> MappingConfig:
         raise InputError(f"sampling.random_share: must lie in [0, 1), got {cfg.sampling.random_share}")
     if cfg.attention_unknown_depth not in ("loss", "max"):
         raise InputError(f"attention_unknown_depth: 'loss' or 'max', got {cfg.attention_unknown_depth!r}")
+    if cfg.minutes < 0:
+        raise InputError(f"minutes: must be at least 0 (0 = no time budget), got {cfg.minutes}")
+    if not 0.0 < cfg.fill_share < 1.0:
+        raise InputError(f"fill_share: must lie in (0, 1), got {cfg.fill_share}")
+    if cfg.whiten_dims < 0:
+        raise InputError(f"whiten_dims: must be at least 0 (0 = off), got {cfg.whiten_dims}")
     if cfg.heads < 1:
         raise InputError(f"--heads: must be at least 1, got {cfg.heads}")
     return cfg

@@ -23,6 +23,7 @@ from .frames import Frame
 from .head import RegressionHead
 from .loss import per_prediction_loss, reprojection_loss
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
+from .whitening import fit_whitening, fold_into_linear
 
 FORMAT = "acesel-map"
 
@@ -116,21 +117,26 @@ def head_iterations(n: int, cfg: MappingConfig) -> int:
 
 
 def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
-               device, rng: np.random.Generator, progress: bool = True, desc: str = "head"):
-    """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10))."""
+               device, rng: np.random.Generator, progress: bool = True, desc: str = "head",
+               iterations: int | None = None):
+    """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10)).
+    `iterations` replaces the count the config implies (`head_iterations`)."""
     from tqdm import tqdm
 
     torch.manual_seed(int(rng.integers(1 << 31)))
-    head = RegressionHead(width=cfg.head_width, blocks=cfg.head_blocks, centre=centre).to(device)
+    channels = buf.feats.shape[1]
+    white = fit_whitening(buf.feats, cfg.whiten_dims, rng) if cfg.whiten_dims else None
+    head = RegressionHead(in_channels=white.dims if white else channels, width=cfg.head_width,
+                          blocks=cfg.head_blocks, centre=centre).to(device)
     n = len(buf)
     bs = min(cfg.batch_size, n)
-    iters = head_iterations(n, cfg)
+    iters = max(1, int(iterations)) if iterations is not None else head_iterations(n, cfg)
     opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
     Ks = torch.as_tensor(np.stack([f.K for f in frames]), dtype=torch.float32, device=device)
     w2cs = torch.as_tensor(np.stack([w2c_of(f) for f in frames]), dtype=torch.float32, device=device)
-    feats = buf.feats.to(device)
+    feats = white.apply(buf.feats.to(device)).half() if white else buf.feats.to(device)
     pix, fidx = buf.pix.to(device), buf.frame.to(device)
     gt, gtv = buf.gt.to(device), buf.gt_valid.to(device)
     use_gt = cfg.use_depth and bool(gtv.any())
@@ -153,8 +159,36 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
         if it % 10 == 0 or it == iters - 1:
             curve.append((it, loss.item(), st["inlier10"]))
             bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
+    if white is not None:
+        head.inp = fold_into_linear(head.inp, white, channels)
     head.eval().requires_grad_(False)
     return head, curve
+
+
+PROBE_ITERATIONS = 6  # timed head iterations (after one untimed) that size a time-budgeted run
+SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
+
+
+def iteration_seconds(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
+                      device) -> float:
+    """Wall time of one head training iteration on this machine, measured on a throw-away head
+    (the same architecture, batch and loss as the real run)."""
+    rng = np.random.default_rng(0)
+    train_head(buf, frames, centre, cfg, device, rng, progress=False, iterations=1)
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    t = time.perf_counter()
+    train_head(buf, frames, centre, cfg, device, rng, progress=False, iterations=PROBE_ITERATIONS)
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return (time.perf_counter() - t) / PROBE_ITERATIONS
+
+
+def budget_iterations(seconds: float, per_iteration: float, n: int, cfg: MappingConfig) -> int:
+    """Head iterations that fit in `seconds`, at most `epochs` passes over an n-feature buffer
+    (a fast machine stops there rather than overfit); `max_iterations` does not apply."""
+    cap = max(1, int(cfg.epochs * n / max(1, min(cfg.batch_size, n))))
+    return max(1, min(cap, int(seconds / max(per_iteration, 1e-9))))
 
 
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
@@ -188,7 +222,9 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     if "attention" in config.sampling.strategy:
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
     t_buf = time.time()
-    buf = fill_buffer(prepared, encoder, att, config, device, rng, progress)
+    deadline = t0 + 60.0 * config.minutes - SAVE_RESERVE_S if config.minutes > 0 else None
+    fill_until = None if deadline is None else t_buf + config.fill_share * max(0.0, deadline - t_buf)
+    buf = fill_buffer(prepared, encoder, att, config, device, rng, progress, stop_at=fill_until)
     t_head = time.time()
     positions = np.stack([p.c2w[:3, 3] for p in prepared])
     k = min(config.heads, len(prepared))
@@ -205,8 +241,14 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
             raise InputError(f"head {j}: no training features (all images featureless for "
                              f"--sampling {config.sampling.strategy}?)")
         centre = positions[frame_ids].mean(0)
+        iterations = None
+        if deadline is not None:  # this head's share of the time left, at the measured speed
+            t_probe = time.time()
+            per_it = iteration_seconds(sub, prepared, centre, config, device)
+            share = (deadline - time.time()) / (k - j) - (time.time() - t_probe)
+            iterations = budget_iterations(share, per_it, len(sub), config)
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
-                                 desc=f"head {j + 1}/{k}")
+                                 desc=f"head {j + 1}/{k}", iterations=iterations)
         curves.append(curve)
         for name, v in head.state_dict().items():
             tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).cpu().contiguous()
@@ -218,6 +260,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
             tensors[f"attention.{name}"] = v.float().cpu().contiguous()
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
+        "budget_s": round(60.0 * config.minutes, 1) if config.minutes > 0 else None,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
                                         "heads": round(time.time() - t_head, 1),

@@ -1,0 +1,136 @@
+#!/usr/bin/env python3
+"""Head training recipes compared at equal training time on one cached buffer.
+
+    python scripts/head_recipes.py --scene SCENE --seconds 170 \
+        --recipe wide:head_width=512 --recipe narrow:head_width=256,whiten_dims=128 [--out CSV]
+
+The buffer (attention warm-up + fill, with the base preset's settings) is made once per scene
+and kept in --cache, so every recipe trains on the very same samples. Each recipe's cost per
+iteration is timed first (all recipes back to back, so they share the machine's conditions);
+its iteration count is then --seconds divided by that cost, the one-cycle schedule sized to it.
+Each head is scored on SCENE/test with the product's solver: share within 5 cm / 5 deg and
+10 cm / 5 deg, median errors, and the head's batch accuracy (within 10 px) at the end.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from acesel_ros.cli.common import settings
+from acesel_ros.core.attention import SpatialAttention
+from acesel_ros.core.buffer import Buffer, encode, fill_buffer
+from acesel_ros.core.config import preset
+from acesel_ros.core.encoder import feature_centres, load_encoder
+from acesel_ros.core.frames import resize_to_height, to_grey
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.prepared import prepare
+from acesel_ros.core.solver import SolverConfig, solve_pose
+from acesel_ros.core.trainer import train_head, warmup_attention
+from acesel_ros.data.ace_layout import read_ace_folder
+
+FIELDS = ("feats", "pix", "frame", "gt", "gt_valid")
+
+
+def cached_buffer(scene: Path, cache: Path, cfg, encoder, device) -> Buffer:
+    path = cache / f"{scene.name}_h{cfg.image_height}_b{cfg.buffer_size}_s{cfg.seed}.safetensors"
+    if path.is_file():
+        t = load_file(str(path))
+        return Buffer(*[t[k] for k in FIELDS])
+    frames = [prepare(f, cfg.image_height, cfg.use_depth) for f in read_ace_folder(scene, "train")]
+    rng = np.random.default_rng(cfg.seed)
+    att = None
+    if "attention" in cfg.sampling.strategy:
+        att, _ = warmup_attention(frames, encoder, cfg, device, rng)
+    buf = fill_buffer(frames, encoder, att, cfg, device, rng)
+    cache.mkdir(parents=True, exist_ok=True)
+    save_file({k: getattr(buf, k).contiguous() for k in FIELDS}, str(path))
+    return buf
+
+
+def score(head, queries, solver) -> dict:
+    errs = []
+    for feats, pix, K, gt in queries:
+        xyz = head.predict_map(feats).reshape(-1, 3).numpy().astype(np.float64)
+        r = solve_pose(pix, xyz, K, solver)
+        errs.append(pose_error(r.pose, gt) if r.ok else (np.inf, np.inf))
+    rot, tr = np.array(errs).T
+    n = len(errs)
+    return {"pct_5cm5deg": 100.0 * np.sum((tr < 0.05) & (rot < 5)) / n,
+            "pct_10cm5deg": 100.0 * np.sum((tr < 0.10) & (rot < 5)) / n,
+            "med_cm": float(np.median(tr) * 100), "med_deg": float(np.median(rot))}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", required=True)
+    p.add_argument("--base", default="cpu_wide", help="preset of the buffer and of every recipe")
+    p.add_argument("--recipe", action="append", required=True, metavar="NAME:FIELD=V,FIELD=V")
+    p.add_argument("--seconds", type=float, required=True, help="training time of every recipe")
+    p.add_argument("--seeds", default="0", help="head seeds (comma list), same buffer")
+    p.add_argument("--cache", default="runs/head_cache")
+    p.add_argument("--out", default=None, help="CSV of the rows (appended)")
+    args = p.parse_args()
+    device = torch.device("cpu")
+    scene = Path(args.scene)
+    base = preset(args.base)
+    encoder, _ = load_encoder(None, device)
+    t0 = time.time()
+    buf = cached_buffer(scene, Path(args.cache), base, encoder, device)
+    print(f"buffer {len(buf)} ({time.time() - t0:.0f} s)", flush=True)
+    frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(scene, "train")]
+    queries = []
+    for f in read_ace_folder(scene, "test"):
+        grey, K = resize_to_height(to_grey(f.load_image()), f.K, base.image_height)
+        feats = encode(encoder, grey, device)
+        pix = feature_centres(*feats.shape[-2:]).reshape(-1, 2).numpy().astype(np.float64)
+        queries.append((feats, pix, K, f.pose))
+    recipes = []
+    for spec in args.recipe:
+        name, _, fields = spec.partition(":")
+        over = settings(argparse.Namespace(set=[f for f in fields.split(",") if f]))
+        recipes.append((name, over))
+    centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
+    rate = {}
+    for name, over in recipes:  # cost per iteration, all recipes back to back
+        cfg = preset(args.base, **over, epochs=1e9, max_iterations=3)
+        train_head(buf, frames, centre, cfg, device, np.random.default_rng(0), progress=False)
+        cfg = preset(args.base, **over, epochs=1e9, max_iterations=20)
+        t = time.perf_counter()
+        train_head(buf, frames, centre, cfg, device, np.random.default_rng(0), progress=False)
+        rate[name] = (time.perf_counter() - t) / 20
+        print(f"{name}: {1e3 * rate[name]:.0f} ms per iteration", flush=True)
+    rows = []
+    for seed in [int(s) for s in args.seeds.split(",")]:
+        for name, over in recipes:
+            iters = max(10, int(args.seconds / rate[name]))
+            cfg = preset(args.base, **over, epochs=1e9, max_iterations=iters)
+            t = time.perf_counter()
+            head, curve = train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed))
+            train_s = time.perf_counter() - t
+            batch10 = float(np.mean([c[2] for c in curve[-10:]]))
+            row = {"scene": scene.name, "recipe": name, "settings": ",".join(f"{k}={v}" for k, v in over.items()),
+                   "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * rate[name], 1),
+                   "train_s": round(train_s, 1), "batch_in10": round(batch10, 3),
+                   **{k: round(v, 2) for k, v in score(head, queries, SolverConfig()).items()}}
+            rows.append(row)
+            print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+            if args.out:
+                out = Path(args.out)
+                new = not out.is_file()
+                out.parent.mkdir(parents=True, exist_ok=True)
+                with out.open("a", newline="") as fh:
+                    w = csv.DictWriter(fh, fieldnames=list(row))
+                    if new:
+                        w.writeheader()
+                    w.writerow(row)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

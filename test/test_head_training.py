@@ -1,0 +1,109 @@
+"""Head training: whitening folded into the head, the time budget, its iteration arithmetic."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from acesel_ros.core.buffer import Buffer
+from acesel_ros.core.config import preset
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.prepared import PreparedFrame
+from acesel_ros.core.trainer import budget_iterations, iteration_seconds, train_head
+from acesel_ros.core.whitening import fit_whitening, fold_into_linear
+
+
+def correlated(n: int, c: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return ((torch.randn(n, c, generator=g) @ torch.randn(c, c, generator=g)).relu() + 0.1).half()
+
+
+def test_whitening_gives_unit_covariance_on_the_top_directions():
+    f = correlated(20_000, 48)
+    w = fit_whitening(f, 16, np.random.default_rng(0))
+    z = w.apply(f).double()
+    assert z.shape == (20_000, 16)
+    assert z.mean(0).abs().max() < 1e-3
+    np.testing.assert_allclose(torch.cov(z.T).numpy(), np.eye(16), atol=2e-2)
+    # the kept directions are the largest ones: their variance in f beats any dropped direction's
+    x = f.double() - f.double().mean(0)
+    evals = torch.linalg.eigvalsh(torch.cov(x.T)).flip(0)
+    kept = (x @ (w.proj.double().T / w.proj.double().norm(dim=1))).var(0)
+    assert kept.min() >= 0.9 * evals[15] and kept.min() > evals[16]
+
+
+def test_fold_gives_the_same_layer_on_raw_features():
+    f = correlated(3000, 32)
+    w = fit_whitening(f, 8, np.random.default_rng(1))
+    layer = torch.nn.Linear(8, 5)
+    folded = fold_into_linear(layer, w, 32)
+    assert folded.in_features == 32 and folded.out_features == 5
+    with torch.no_grad():
+        np.testing.assert_allclose(folded(f.float()).numpy(), layer(w.apply(f)).numpy(), atol=1e-4)
+
+
+def test_whitening_rejects_bad_dims():
+    with pytest.raises(InputError, match="whiten_dims"):
+        fit_whitening(correlated(100, 8), 9, np.random.default_rng(0))
+    with pytest.raises(InputError, match="whiten_dims"):
+        preset("test", whiten_dims=-1)
+
+
+def toy_buffer(n: int = 4000, frames: int = 4):
+    """Features that determine their points: a trainable toy with exact reprojections."""
+    g = torch.Generator().manual_seed(0)
+    K = np.array([[200.0, 0, 80], [0, 200.0, 60], [0, 0, 1]])
+    c2w = np.eye(4)
+    pts = torch.rand(n, 3, generator=g) * torch.tensor([2.0, 1.5, 1.0]) + torch.tensor([-1.0, -0.75, 2.5])
+    cam = pts.double().numpy()
+    pix = cam @ K.T
+    pix = torch.from_numpy((pix[:, :2] / pix[:, 2:3]).astype(np.float32))
+    feats = torch.cat([pts, torch.randn(n, 29, generator=g) * 0.01], 1) @ torch.randn(32, 32, generator=g)
+    buf = Buffer(feats=feats.half(), pix=pix, frame=torch.zeros(n, dtype=torch.int64), gt=pts,
+                 gt_valid=torch.ones(n, dtype=torch.bool))
+    posed = [PreparedFrame(f"f{i}", np.zeros((1, 1), np.uint8), K, c2w, None) for i in range(frames)]
+    return buf, posed
+
+
+@pytest.mark.parametrize("whiten, bound", [(0, 0.3), (16, 0.06)])
+def test_trained_head_takes_raw_features_and_fits(whiten, bound):
+    """On features mixed by a random matrix, 300 iterations fit the points; whitened features
+    fit them several times better (raw: ~0.2 m, whitened: ~0.025 m median error)."""
+    buf, posed = toy_buffer()
+    cfg = preset("test", head_width=64, batch_size=512, whiten_dims=whiten)
+    head, curve = train_head(buf, posed, np.array([0.0, 0.0, 3.0]), cfg, torch.device("cpu"),
+                             np.random.default_rng(0), progress=False, iterations=300)
+    assert head.inp.in_features == 32  # whitening folded back: a map of the usual layout
+    assert len(curve) == 31 and curve[-1][0] == 299
+    with torch.no_grad():
+        err = (head(buf.feats.float()) - buf.gt).norm(dim=1)
+    assert float(err.median()) < bound, float(err.median())  # an untrained head is ~1 m off
+
+
+def test_budget_iterations_fit_the_time_and_stop_at_the_epoch_cap():
+    cfg = preset("test", epochs=10.0, batch_size=1000)
+    assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
+    assert budget_iterations(60.0, 0.001, 50_000, cfg) == 500  # 10 epochs of 50 batches
+    assert budget_iterations(0.0, 0.2, 1_000_000, cfg) == 1
+    cfg = preset("test", epochs=10.0, batch_size=1000, max_iterations=7)  # ignored under a budget
+    assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
+    with pytest.raises(InputError, match="minutes"):
+        preset("test", minutes=-1)
+    with pytest.raises(InputError, match="fill_share"):
+        preset("test", fill_share=1.0)
+
+
+def test_iteration_seconds_is_the_cost_of_a_real_iteration():
+    buf, posed = toy_buffer()
+    small = preset("test", head_width=32, batch_size=256)
+    big = preset("test", head_width=512, batch_size=4000)
+    t_small = iteration_seconds(buf, posed, np.zeros(3), small, torch.device("cpu"))
+    t_big = iteration_seconds(buf, posed, np.zeros(3), big, torch.device("cpu"))
+    assert 0 < t_small < t_big
+    t = time.perf_counter()
+    train_head(buf, posed, np.zeros(3), big, torch.device("cpu"), np.random.default_rng(0),
+               progress=False, iterations=10)
+    per_it = (time.perf_counter() - t) / 10
+    assert 0.3 * per_it < t_big < 3.0 * per_it
