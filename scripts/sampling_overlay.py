@@ -15,10 +15,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.attention import SpatialAttention  # noqa: E402
 from acesel_ros.core.config import SamplingConfig  # noqa: E402
 from acesel_ros.core.encoder import load_encoder  # noqa: E402
-from acesel_ros.core.mapfile import load_map  # noqa: E402
+from acesel_ros.core.mapcheck import check_map  # noqa: E402
+from acesel_ros.core.maplayout import build_attention  # noqa: E402
 from acesel_ros.core.plots import sampling_overlays  # noqa: E402
 from acesel_ros.core.prepared import prepare  # noqa: E402
 from acesel_ros.core.trainer import overlay_frames  # noqa: E402
@@ -33,16 +33,11 @@ def main() -> int:
     p.add_argument("--out", default="sampling_overlay.png")
     args = p.parse_args()
     encoder, sha = load_encoder(args.encoder, "cpu")
-    tensors, meta = load_map(args.map, sha)
-    att = None
-    state = {k[len("attention."):]: v for k, v in tensors.items() if k.startswith("attention.")}
-    if state:
-        att = SpatialAttention()
-        att.load_state_dict(state)
-        att.eval()
-    cfg = meta["config"]
+    checked = check_map(args.map, sha)
+    att = build_attention(checked.tensors)
+    cfg = checked.metadata["config"]
     conf = argparse.Namespace(sampling=SamplingConfig(**cfg["sampling"]))  # what the two calls read
-    frames = [prepare(f, int(meta["image_height"]), use_depth=False)
+    frames = [prepare(f, checked.info.image_height, use_depth=False)
               for f in read_ace_folder(args.scene, "train")]
     picks = overlay_frames(frames, conf)
     sampling_overlays(picks, encoder, att, conf, "cpu", args.out)

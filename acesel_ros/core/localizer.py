@@ -1,24 +1,26 @@
 """Image + K -> camera-to-world pose + confidence, from a map file.
 
-The localizer resizes the image to the map's model height (K scaled), encodes it, lets
-every head of the map predict a scene coordinate per feature cell, solves RANSAC PnP per
-head and keeps the pose with the most inliers.
+The map is read through `mapcheck.check_map` (refused with one line if any field or tensor is
+out of bounds). The localizer resizes the image to the map's model height (K scaled), encodes
+it, lets every head of the map predict a scene coordinate per feature cell, solves RANSAC PnP
+per head and keeps the pose with the most inliers.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from numbers import Integral
 from typing import Optional
 
 import numpy as np
 import torch
 
-from . import mapfile
 from .encoder import feature_centres, load_encoder, normalise_grey, resolve_device
-from .errors import InputError, MapFormatError
+from .errors import InputError
 from .frames import resize_to_height, to_grey
 from .geometry import valid_intrinsics
-from .head import RegressionHead
+from .mapcheck import IMAGE_HEIGHT, MapInfo, check_map
+from .maplayout import build_head
 from .solver import SolverConfig, solve_pose
 
 
@@ -33,35 +35,24 @@ class LocalizationResult:
     head: int = -1
 
 
-def _heads_from_tensors(tensors: dict, meta: dict, path) -> list[RegressionHead]:
-    heads = []
-    for j in range(int(meta.get("num_heads", 0))):
-        prefix = f"head{j}."
-        state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-        head = RegressionHead(width=int(meta["head_width"]), blocks=int(meta["head_blocks"]))
-        try:
-            head.load_state_dict({k: v.float() for k, v in state.items()}, strict=True)
-        except RuntimeError as e:
-            raise MapFormatError(f"{path}: head {j} does not match its metadata "
-                                 f"({str(e).splitlines()[0]})") from None
-        heads.append(head.eval().requires_grad_(False))
-    if not heads:
-        raise MapFormatError(f"{path}: map holds no regression head")
-    return heads
-
-
 class Localizer:
     def __init__(self, map_path, encoder_path=None, device: str = "auto",
                  min_inliers: Optional[int] = None, image_height: Optional[int] = None,
                  solver: Optional[SolverConfig] = None):
+        lo, hi = IMAGE_HEIGHT
+        if image_height and (isinstance(image_height, bool)
+                             or not isinstance(image_height, Integral)
+                             or not lo <= image_height <= hi):
+            raise InputError(f"image_height: {image_height!r} is out of range (expected an int "
+                             f"in [{lo}, {hi}], or none for the map's own)")
         self.device = resolve_device(device)
         self.encoder, self.encoder_sha = load_encoder(encoder_path, self.device)
-        tensors, meta = mapfile.load_map(map_path, encoder_sha256=self.encoder_sha)
-        if meta.get("format") != "acesel-map":
-            raise MapFormatError(f"{map_path}: not an acesel map (format {meta.get('format')!r})")
-        self.meta = meta
-        self.heads = [h.to(self.device) for h in _heads_from_tensors(tensors, meta, map_path)]
-        self.image_height = int(image_height or meta["image_height"])
+        checked = check_map(map_path, encoder_sha256=self.encoder_sha)
+        self.map: MapInfo = checked.info
+        self.meta = checked.metadata
+        self.heads = [build_head(checked.tensors, self.map.head, j).to(self.device)
+                      for j in range(self.map.num_heads)]
+        self.image_height = int(image_height or self.map.image_height)
         self.solver = replace(solver or SolverConfig(),
                               **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))
 

@@ -22,9 +22,9 @@ from .errors import InputError
 from .frames import Frame
 from .head import RegressionHead
 from .loss import per_prediction_loss, reprojection_loss
+from .mapcheck import MAP_FORMAT
+from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-
-FORMAT = "acesel-map"
 
 
 def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 50) -> tuple[np.ndarray, np.ndarray]:
@@ -208,21 +208,19 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
                                  desc=f"head {j + 1}/{k}")
         curves.append(curve)
-        for name, v in head.state_dict().items():
-            tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).cpu().contiguous()
+        tensors.update(head_tensors(head, j))
         heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
                            "iterations": curve[-1][0] + 1,  # the curve always logs the last one
                            "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
-        for name, v in att.state_dict().items():
-            tensors[f"attention.{name}"] = v.float().cpu().contiguous()
+        tensors.update(attention_tensors(att))
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
                                         "heads": round(time.time() - t_head, 1),
                                         "total": round(time.time() - t0, 1)}}
-    meta = {"format": FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
+    meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,
             "head_blocks": config.head_blocks, "num_heads": k,
             "cluster_centres": cluster_centres.tolist(), "config": config.to_dict(),

@@ -43,7 +43,9 @@ LocalizerFactory = Callable[..., Any]
 
 def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], device: str,
                               min_inliers: int, image_height: Optional[int]):
-    """The real engine (imported here so that `--help` and bad parameters answer fast)."""
+    """The real engine (imported here so that `--help` and bad parameters answer fast). A map
+    that fails the map checks (core/mapcheck.py) raises MapFormatError, one line naming the
+    file, the field and its value; the node prints it and exits 2."""
     for name, path in (("map_path", map_path), ("encoder_path", encoder_path)):
         if path is not None and not os.path.isfile(path):
             raise InputError(f"parameter {name}: {path}: no such file")
