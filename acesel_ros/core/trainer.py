@@ -243,9 +243,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         centre = positions[frame_ids].mean(0)
         iterations = None
         if deadline is not None:  # this head's share of the time left, at the measured speed
-            t_probe = time.time()
             per_it = iteration_seconds(sub, prepared, centre, config, device)
-            share = (deadline - time.time()) / (k - j) - (time.time() - t_probe)
+            share = (deadline - time.time()) / (k - j)
             iterations = budget_iterations(share, per_it, len(sub), config)
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
                                  desc=f"head {j + 1}/{k}", iterations=iterations)
