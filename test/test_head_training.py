@@ -107,3 +107,21 @@ def test_iteration_seconds_is_the_cost_of_a_real_iteration():
                progress=False, iterations=10)
     per_it = (time.perf_counter() - t) / 10
     assert 0.3 * per_it < t_big < 3.0 * per_it
+
+
+def test_fill_buffer_stops_at_its_deadline_after_one_full_pass():
+    from acesel_ros.core.buffer import fill_buffer
+    from acesel_ros.core.encoder import FastEncoder
+
+    K = np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    frames = [PreparedFrame(f"f{i}", rng.integers(0, 255, (48, 64), dtype=np.uint8), K, np.eye(4), None)
+              for i in range(5)]
+    cfg = preset("test", buffer_size=10_000, samples_per_image=4, sampling={"strategy": "random"})
+    enc = FastEncoder().eval()
+    full = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False)
+    late = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False,
+                       stop_at=time.time() - 1.0)
+    assert len(full) > 5 * 4 * 2  # without a deadline it makes many passes
+    assert len(late) == 5 * 4  # a deadline already past: exactly one pass, 4 cells per frame
+    assert sorted(late.frame.tolist()) == sorted(list(range(5)) * 4)

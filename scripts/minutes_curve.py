@@ -1,0 +1,169 @@
+#!/usr/bin/env python3
+"""Map quality per minute: mapping wall time against the share of queries localized within
+5 cm / 5 deg and 10 cm / 5 deg, one curve per method, on generated scenes and real captures.
+
+    python scripts/minutes_curve.py --out runs/curve \
+        --method ace=cpu --method ace=cpu_long --method ace=cpu_wide \
+        --method budget=fast,minutes=3 --method budget=fast,minutes=5 \
+        --scene room_plain:0 --scene lighting_occluders:0 --scene facade:0 \
+        [--folder fern=runs/real/fern] [--train 80 --test 50]
+
+A method is CURVE=PRESET[,FIELD=VALUE...]: runs with the same CURVE name are the points of
+one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
+--out/scenes); --folder NAME=DIR is any ACE-layout SCENE (train/ + test/), e.g. a real capture
+written by `acesel-export --holdout-every N`. Real captures are in their own units: their rows
+give errors as a share of the mapping cameras' spread, and "within 5 cm" reads as "within
+1 % of the spread". Each finished run is kept in --out/runs/*.json and reused when rerun, so
+an interrupted benchmark resumes. Writes curve.csv, curve.md and curve.png into --out.
+Wall times are this machine's: run nothing else beside it, or say so.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acesel_ros.cli.common import settings, write_text_atomic
+from acesel_ros.core.config import preset
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.localizer import Localizer
+from acesel_ros.core.trainer import train_map
+from acesel_ros.data.ace_layout import read_ace_folder
+
+
+def parse_method(spec: str) -> tuple[str, str, dict]:
+    curve, _, rest = spec.partition("=")
+    name, *fields = rest.split(",")
+    if not curve or not name:
+        raise SystemExit(f"--method {spec!r}: expected CURVE=PRESET[,FIELD=VALUE...]")
+    return curve, name, settings(argparse.Namespace(set=fields))
+
+
+def spread(frames) -> float:
+    """Largest distance of a mapping camera from their mean position (scene units)."""
+    c = np.stack([f.pose[:3, 3] for f in frames])
+    return float(np.linalg.norm(c - c.mean(0), axis=1).max())
+
+
+def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
+    curve, pname, over = method
+    train = read_ace_folder(scene, "train")
+    test = read_ace_folder(scene, "test", require_poses=True)
+    cfg = preset(pname, **over)
+    t0 = time.time()
+    s = train_map(train, map_path, cfg, progress=True)
+    map_s = time.time() - t0
+    loc = Localizer(map_path)
+    errs, times = [], []
+    for f in test:
+        r = loc.localize(f.load_image(), f.K)
+        times.append(r.time_ms)
+        errs.append(pose_error(r.pose, f.pose) if r.ok else (np.inf, np.inf))
+    rot, tr = np.array(errs).T
+    unit = 1.0 if metric else 100.0 * spread(train)  # "cm" = 1 % of the spread for real captures
+    tr_cm = tr * 100.0 / unit
+    n = len(errs)
+    return {"scene": scene.name, "curve": curve, "preset": pname,
+            "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
+            "frames_train": len(train), "frames_test": n, "map_s": round(map_s, 1),
+            "head_s": s["time_s"]["heads"], "buffer": s["buffer"],
+            "iterations": max(h["iterations"] for h in s["heads"]),
+            "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
+            "map_mb": round(s["map_bytes"] / 1e6, 2),
+            "pct_5cm5deg": round(100.0 * np.sum((tr_cm < 5) & (rot < 5)) / n, 1),
+            "pct_10cm5deg": round(100.0 * np.sum((tr_cm < 10) & (rot < 5)) / n, 1),
+            "med_cm": round(float(np.median(tr_cm)), 2), "med_deg": round(float(np.median(rot)), 3),
+            "query_ms": round(float(np.median(times)), 1)}
+
+
+COLUMNS = ["scene", "curve", "preset", "settings", "map_s", "head_s", "buffer", "iterations",
+           "batch_in10", "pct_5cm5deg", "pct_10cm5deg", "med_cm", "med_deg", "query_ms", "map_mb"]
+
+
+def write_report(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with (out / "curve.csv.tmp").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "curve.csv.tmp").replace(out / "curve.csv")
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
+    lines += ["| " + " | ".join(str(r[c]) for c in COLUMNS) + " |" for r in rows]
+    write_text_atomic(out / "curve.md", "\n".join(lines) + "\n")
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    curves = list(dict.fromkeys(r["curve"] for r in rows))
+    fig, axes = plt.subplots(len(scenes), 2, figsize=(10, 3.2 * len(scenes)), squeeze=False)
+    for i, sc in enumerate(scenes):
+        real = not next(r["metric"] for r in rows if r["scene"] == sc)
+        for j, (col, label) in enumerate((("pct_5cm5deg", "5 cm / 5°"), ("pct_10cm5deg", "10 cm / 5°"))):
+            ax = axes[i, j]
+            for cv in curves:
+                pts = sorted((r["map_s"] / 60.0, r[col]) for r in rows if r["scene"] == sc and r["curve"] == cv)
+                if pts:
+                    ax.plot(*zip(*pts), "o-", label=cv)
+            unit = " (1 % / 2 % of spread)" if real else ""
+            ax.set_title(f"{sc}: within {label}{unit}", fontsize=9)
+            ax.set_xlabel("mapping wall time (min)")
+            ax.set_ylabel("% of queries")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png.tmp.png", dpi=80)
+    plt.close(fig)
+    (out / "curve.png.tmp.png").replace(out / "curve.png")
+
+
+def main() -> int:
+    from acesel_ros.cli.bench import ensure_scene
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--method", action="append", required=True, metavar="CURVE=PRESET[,F=V...]")
+    p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
+    p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
+    p.add_argument("--train", type=int, default=80)
+    p.add_argument("--test", type=int, default=50)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--report-only", action="store_true")
+    args = p.parse_args()
+    out = Path(args.out)
+    methods = [parse_method(m) for m in args.method]
+    scenes = []
+    for spec in args.scene:
+        fam, _, seed = spec.partition(":")
+        scenes.append((ensure_scene(out / "scenes", fam, int(seed or 0), args.train, args.test, args.height), True))
+    for spec in args.folder:
+        name, _, d = spec.partition("=")
+        scenes.append((Path(d), False))
+    rows = []
+    plan = [(sc, metric, m) for m in methods for sc, metric in scenes]
+    for i, (sc, metric, m) in enumerate(plan, 1):
+        key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
+        cache = out / "runs" / f"{key}.json"
+        if cache.is_file():
+            rows.append(json.loads(cache.read_text()))
+            print(f"[{i}/{len(plan)}] {key}: reused", flush=True)
+            continue
+        if args.report_only:
+            continue
+        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel")
+        write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
+        rows.append(row)
+        print(f"[{i}/{len(plan)}] " + " ".join(f"{k}={row[k]}" for k in COLUMNS), flush=True)
+        write_report(rows, out)
+    if rows:
+        write_report(rows, out)
+        print((out / "curve.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
