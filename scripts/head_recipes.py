@@ -5,9 +5,9 @@
         --recipe wide:head_width=512 --recipe narrow:head_width=256,whiten_dims=128 [--out CSV]
 
 The buffer (attention warm-up + fill, with the base preset's settings) is made once per scene
-and kept in --cache, so every recipe trains on the very same samples. Each recipe's cost per
-iteration is timed first (all recipes back to back, so they share the machine's conditions);
-its iteration count is then --seconds divided by that cost, the one-cycle schedule sized to it.
+and kept in --cache, so every recipe trains on the very same samples. Each recipe trains for
+--seconds of wall time as the product's time budget does (`train_head(seconds=...)`: a few probe
+iterations measure the speed, the iteration count and one-cycle schedule are sized to it).
 Each head is scored on SCENE/test with the product's solver: share within 5 cm / 5 deg and
 10 cm / 5 deg, median errors, and the head's batch accuracy (within 10 px) at the end.
 """
@@ -96,26 +96,18 @@ def main() -> int:
         over = settings(argparse.Namespace(set=[f for f in fields.split(",") if f]))
         recipes.append((name, over))
     centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
-    rate = {}
-    for name, over in recipes:  # cost per iteration, all recipes back to back
-        cfg = preset(args.base, **over, epochs=1e9, max_iterations=3)
-        train_head(buf, frames, centre, cfg, device, np.random.default_rng(0), progress=False)
-        cfg = preset(args.base, **over, epochs=1e9, max_iterations=20)
-        t = time.perf_counter()
-        train_head(buf, frames, centre, cfg, device, np.random.default_rng(0), progress=False)
-        rate[name] = (time.perf_counter() - t) / 20
-        print(f"{name}: {1e3 * rate[name]:.0f} ms per iteration", flush=True)
     rows = []
     for seed in [int(s) for s in args.seeds.split(",")]:
         for name, over in recipes:
-            iters = max(10, int(args.seconds / rate[name]))
-            cfg = preset(args.base, **over, epochs=1e9, max_iterations=iters)
+            cfg = preset(args.base, **over, epochs=1e9)
             t = time.perf_counter()
-            head, curve = train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed))
+            head, curve = train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
+                                     seconds=args.seconds)
             train_s = time.perf_counter() - t
+            iters = curve[-1][0] + 1
             batch10 = float(np.mean([c[2] for c in curve[-10:]]))
             row = {"scene": scene.name, "recipe": name, "settings": ",".join(f"{k}={v}" for k, v in over.items()),
-                   "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * rate[name], 1),
+                   "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
                    "train_s": round(train_s, 1), "batch_in10": round(batch10, 3),
                    **{k: round(v, 2) for k, v in score(head, queries, SolverConfig()).items()}}
             rows.append(row)

@@ -11,7 +11,7 @@ from acesel_ros.core.buffer import Buffer
 from acesel_ros.core.config import preset
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.prepared import PreparedFrame
-from acesel_ros.core.trainer import budget_iterations, iteration_seconds, train_head
+from acesel_ros.core.trainer import HeadData, budget_iterations, iteration_seconds, train_head
 from acesel_ros.core.whitening import fit_whitening, fold_into_linear
 
 
@@ -98,15 +98,33 @@ def test_budget_iterations_fit_the_time_and_stop_at_the_epoch_cap():
 def test_iteration_seconds_is_the_cost_of_a_real_iteration():
     buf, posed = toy_buffer()
     small = preset("test", head_width=32, batch_size=256)
-    big = preset("test", head_width=512, batch_size=4000)
-    t_small = iteration_seconds(buf, posed, np.zeros(3), small, torch.device("cpu"))
-    t_big = iteration_seconds(buf, posed, np.zeros(3), big, torch.device("cpu"))
+    big = preset("test", head_width=256, batch_size=4000)
+    cpu = torch.device("cpu")
+    t_small = iteration_seconds(HeadData.build(buf, posed, small, cpu, np.random.default_rng(0)), np.zeros(3), small)
+    data = HeadData.build(buf, posed, big, cpu, np.random.default_rng(0))
+    t_big = iteration_seconds(data, np.zeros(3), big)
     assert 0 < t_small < t_big
     t = time.perf_counter()
-    train_head(buf, posed, np.zeros(3), big, torch.device("cpu"), np.random.default_rng(0),
-               progress=False, iterations=10)
+    train_head(buf, posed, np.zeros(3), big, cpu, np.random.default_rng(0), progress=False, iterations=10)
     per_it = (time.perf_counter() - t) / 10
     assert 0.3 * per_it < t_big < 3.0 * per_it
+
+
+def test_train_head_sizes_its_iterations_to_the_seconds_given(monkeypatch):
+    from acesel_ros.core import trainer
+
+    buf, posed = toy_buffer()
+    cfg = preset("test", head_width=64, batch_size=512, epochs=1e6, whiten_dims=16)
+    monkeypatch.setattr(trainer, "iteration_seconds", lambda data, centre, cfg: 1.0)  # 1 s each
+    head, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
+                             progress=False, seconds=40.0)
+    assert 30 <= curve[-1][0] + 1 <= 40  # 40 s minus the preparation, at 1 s per iteration
+    assert head.inp.in_features == 32
+    monkeypatch.undo()
+    cfg = preset("test", head_width=64, batch_size=512, epochs=2.0)  # 2 epochs of 7 batches cap it
+    _, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
+                          progress=False, seconds=30.0)
+    assert curve[-1][0] + 1 == 15
 
 
 def test_fill_buffer_stops_at_its_deadline_after_one_full_pass():

@@ -9,6 +9,7 @@ under the reprojection loss (+ 3-D loss where depth is known); write the map ato
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-from .whitening import fit_whitening, fold_into_linear
+from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
 def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 50) -> tuple[np.ndarray, np.ndarray]:
@@ -116,30 +117,46 @@ def head_iterations(n: int, cfg: MappingConfig) -> int:
     return min(iters, cfg.max_iterations) if cfg.max_iterations else iters
 
 
-def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
-               device, rng: np.random.Generator, progress: bool = True, desc: str = "head",
-               iterations: int | None = None):
-    """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10)).
-    `iterations` replaces the count the config implies (`head_iterations`)."""
+@dataclass
+class HeadData:
+    """A buffer as the head's training loop reads it, on the training device: the features
+    (whitened if the config says so), pixels, frame indices, ground truth, each frame's K and
+    world-to-camera."""
+    feats: torch.Tensor
+    white: Whitening | None
+    channels: int  # the encoder's feature size (the finished head's input)
+    pix: torch.Tensor
+    frame: torch.Tensor
+    gt: torch.Tensor
+    gt_valid: torch.Tensor
+    Ks: torch.Tensor
+    w2cs: torch.Tensor
+
+    @classmethod
+    def build(cls, buf: Buffer, frames: list[PreparedFrame], cfg: MappingConfig, device,
+              rng: np.random.Generator) -> "HeadData":
+        white = fit_whitening(buf.feats, cfg.whiten_dims, rng) if cfg.whiten_dims else None
+        feats = buf.feats.to(device)
+        return cls(white.apply(feats).half() if white else feats, white, int(buf.feats.shape[1]),
+                   buf.pix.to(device), buf.frame.to(device), buf.gt.to(device), buf.gt_valid.to(device),
+                   torch.as_tensor(np.stack([f.K for f in frames]), dtype=torch.float32, device=device),
+                   torch.as_tensor(np.stack([w2c_of(f) for f in frames]), dtype=torch.float32, device=device))
+
+    def __len__(self) -> int:
+        return int(self.feats.shape[0])
+
+
+def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, progress: bool,
+         desc: str) -> list:
+    """The training loop: AdamW, one-cycle schedule over `iters`; the curve of (iter, loss, in10)."""
     from tqdm import tqdm
 
-    torch.manual_seed(int(rng.integers(1 << 31)))
-    channels = buf.feats.shape[1]
-    white = fit_whitening(buf.feats, cfg.whiten_dims, rng) if cfg.whiten_dims else None
-    head = RegressionHead(in_channels=white.dims if white else channels, width=cfg.head_width,
-                          blocks=cfg.head_blocks, centre=centre).to(device)
-    n = len(buf)
+    n, device = len(data), data.feats.device
     bs = min(cfg.batch_size, n)
-    iters = max(1, int(iterations)) if iterations is not None else head_iterations(n, cfg)
     opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
-    Ks = torch.as_tensor(np.stack([f.K for f in frames]), dtype=torch.float32, device=device)
-    w2cs = torch.as_tensor(np.stack([w2c_of(f) for f in frames]), dtype=torch.float32, device=device)
-    feats = white.apply(buf.feats.to(device)).half() if white else buf.feats.to(device)
-    pix, fidx = buf.pix.to(device), buf.frame.to(device)
-    gt, gtv = buf.gt.to(device), buf.gt_valid.to(device)
-    use_gt = cfg.use_depth and bool(gtv.any())
+    use_gt = cfg.use_depth and bool(data.gt_valid.any())
     curve = []
     order = torch.randperm(n, device=device)
     pos = 0
@@ -149,9 +166,10 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
             order, pos = torch.randperm(n, device=device), 0
         b = order[pos:pos + bs]
         pos += bs
-        pred = head(feats[b].float())
-        loss, st = reprojection_loss(pred, pix[b], Ks[fidx[b]], w2cs[fidx[b]], it / iters, cfg.loss,
-                                     gt[b] if use_gt else None, gtv[b] if use_gt else None)
+        fi = data.frame[b]
+        pred = head(data.feats[b].float())
+        loss, st = reprojection_loss(pred, data.pix[b], data.Ks[fi], data.w2cs[fi], it / iters, cfg.loss,
+                                     data.gt[b] if use_gt else None, data.gt_valid[b] if use_gt else None)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -159,29 +177,53 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
         if it % 10 == 0 or it == iters - 1:
             curve.append((it, loss.item(), st["inlier10"]))
             bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
-    if white is not None:
-        head.inp = fold_into_linear(head.inp, white, channels)
-    head.eval().requires_grad_(False)
-    return head, curve
+    return curve
 
 
-PROBE_ITERATIONS = 6  # timed head iterations (after one untimed) that size a time-budgeted run
+def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> RegressionHead:
+    return RegressionHead(in_channels=data.white.dims if data.white else data.channels, width=cfg.head_width,
+                          blocks=cfg.head_blocks, centre=centre).to(data.feats.device)
+
+
+PROBE_ITERATIONS = 6  # timed iterations (after one untimed) that size a time-budgeted head
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
 
 
-def iteration_seconds(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
-                      device) -> float:
-    """Wall time of one head training iteration on this machine, measured on a throw-away head
-    (the same architecture, batch and loss as the real run)."""
-    rng = np.random.default_rng(0)
-    train_head(buf, frames, centre, cfg, device, rng, progress=False, iterations=1)
-    if device.type == "cuda":
+def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> float:
+    """Wall time of one training iteration on this machine, measured on a throw-away head."""
+    cuda = data.feats.device.type == "cuda"
+    _fit(data, _new_head(data, centre, cfg), cfg, 1, False, "probe")
+    if cuda:
         torch.cuda.synchronize()
     t = time.perf_counter()
-    train_head(buf, frames, centre, cfg, device, rng, progress=False, iterations=PROBE_ITERATIONS)
-    if device.type == "cuda":
+    _fit(data, _new_head(data, centre, cfg), cfg, PROBE_ITERATIONS, False, "probe")
+    if cuda:
         torch.cuda.synchronize()
     return (time.perf_counter() - t) / PROBE_ITERATIONS
+
+
+def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
+               device, rng: np.random.Generator, progress: bool = True, desc: str = "head",
+               iterations: int | None = None, seconds: float | None = None):
+    """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10)).
+
+    `iterations` replaces the count the config implies (`head_iterations`); `seconds` instead
+    sizes it to that wall time, preparation included, from the speed of a few probe iterations
+    (`budget_iterations`). A whitened head is folded back to take raw features."""
+    t0 = time.perf_counter()
+    seed = int(rng.integers(1 << 31))
+    data = HeadData.build(buf, frames, cfg, device, rng)
+    if seconds is not None:
+        per_it = iteration_seconds(data, centre, cfg)
+        iterations = budget_iterations(seconds - (time.perf_counter() - t0), per_it, len(data), cfg)
+    iters = max(1, int(iterations)) if iterations is not None else head_iterations(len(data), cfg)
+    torch.manual_seed(seed)
+    head = _new_head(data, centre, cfg)
+    curve = _fit(data, head, cfg, iters, progress, desc)
+    if data.white is not None:
+        head.inp = fold_into_linear(head.inp, data.white, data.channels)
+    head.eval().requires_grad_(False)
+    return head, curve
 
 
 def budget_iterations(seconds: float, per_iteration: float, n: int, cfg: MappingConfig) -> int:
@@ -241,13 +283,9 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
             raise InputError(f"head {j}: no training features (all images featureless for "
                              f"--sampling {config.sampling.strategy}?)")
         centre = positions[frame_ids].mean(0)
-        iterations = None
-        if deadline is not None:  # this head's share of the time left, at the measured speed
-            per_it = iteration_seconds(sub, prepared, centre, config, device)
-            share = (deadline - time.time()) / (k - j)
-            iterations = budget_iterations(share, per_it, len(sub), config)
+        seconds = None if deadline is None else (deadline - time.time()) / (k - j)  # this head's share
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
-                                 desc=f"head {j + 1}/{k}", iterations=iterations)
+                                 desc=f"head {j + 1}/{k}", seconds=seconds)
         curves.append(curve)
         tensors.update(head_tensors(head, j))
         heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
