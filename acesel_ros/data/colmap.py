@@ -17,13 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-import cv2
 import numpy as np
 
 from ..core.errors import InputError
 from ..core.frames import Frame, read_image
 from ..core.geometry import intrinsics, invert, make_pose, quat_to_rotmat
 from .imagesize import image_size
+from .undistort import Undistorter
 
 # model -> (number of params, function params -> (fx, fy, cx, cy, OpenCV distortion coefficients))
 _MODELS = {
@@ -43,16 +43,12 @@ class ColmapCamera:
     height: int
     K: np.ndarray
     dist: np.ndarray  # OpenCV coefficients; empty or all zero = no distortion
-    _maps: tuple | None = None
+    _undistorter: Undistorter | None = None
 
     def undistort(self, img: np.ndarray) -> np.ndarray:
-        if self.dist.size == 0 or not np.any(self.dist):
-            return img
-        if self._maps is None:
-            self._maps = cv2.initUndistortRectifyMap(self.K, self.dist, None, self.K,
-                                                     (self.width, self.height), cv2.CV_32FC1)
-        return cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT)
+        if self._undistorter is None:
+            self._undistorter = Undistorter(self.K, self.dist)
+        return self._undistorter(img)
 
 
 def _data_lines(path: Path):

@@ -31,6 +31,7 @@ from ..core.geometry import is_rigid, make_pose, quat_to_rotmat, valid_intrinsic
 from . import ros_msgs as rm
 from .keyframes import select_keyframes, spread
 from .tf_buffer import TFBuffer, TFError, PoseTrack
+from .undistort import Undistorter
 
 TF_TOPICS = {"/tf": False, "/tf_static": True}
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -197,27 +198,6 @@ class BagMessageStore:
 
     def __setstate__(self, state):
         self.__init__(state["path"])
-
-
-class Undistorter:
-    """Removes lens distortion, keeping K (plumb_bob / rational_polynomial, or equidistant)."""
-
-    def __init__(self, K: np.ndarray, D: np.ndarray, fisheye: bool):
-        self.K, self.D, self.fisheye = K, D, fisheye
-        self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-
-    def __call__(self, img: np.ndarray, nearest: bool = False) -> np.ndarray:
-        h, w = img.shape[:2]
-        if (h, w) not in self._maps:
-            if self.fisheye:
-                m = cv2.fisheye.initUndistortRectifyMap(self.K, self.D[:4], np.eye(3), self.K,
-                                                        (w, h), cv2.CV_32FC1)
-            else:
-                m = cv2.initUndistortRectifyMap(self.K, self.D, None, self.K, (w, h), cv2.CV_32FC1)
-            self._maps[(h, w)] = m
-        mx, my = self._maps[(h, w)]
-        return cv2.remap(img, mx, my, cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
 class _ImageLoader:
