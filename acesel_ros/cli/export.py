@@ -1,7 +1,14 @@
-"""`acesel-export BAG --output DIR [bag flags]`: the frames a bag gives mapping, as an ACE folder.
+"""`acesel-export INPUT --output DIR [--holdout-every N] [bag flags]`: the frames acesel-map would
+train on, as an ACE-layout folder (SPEC §3, "Capture formats").
 
-DIR gets rgb/ poses/ calibration/ (and depth/ with --depth-topic): exactly the selection
-acesel-map would train on with the same flags. Written into DIR.tmp-XXXX, then renamed.
+INPUT is anything acesel-map reads: an ACE folder or SCENE (its train/ split), a COLMAP text model,
+a capture (transforms.json, poses_bounds.npy) or a bag (with the same bag flags as acesel-map).
+DIR gets rgb/ poses/ calibration/ (and depth/ when the input has depth): images undistorted as
+PNG, their pinhole K, camera-to-world poses in OpenCV axes; each frame keeps its image's stem.
+With --holdout-every N, frame i of the frames sorted by name goes to DIR/test when
+i % N == N // 2 and to DIR/train otherwise, so `acesel-map DIR` maps the train split and
+`acesel-evaluate --map MAP DIR` scores the held-out one.
+Everything is written into DIR.tmp-XXXX beside DIR, then renamed: a failure leaves no DIR.
 """
 from __future__ import annotations
 
@@ -13,23 +20,63 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import InputError
+from ..core.frames import Frame
 from ..data.ace_layout import write_ace_folder
-from ..data.rosbag import format_summary, read_bag_frames
-from .bag_args import add_bag_arguments, bag_source_from_args
+from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
+from .common import run_main
 
 PROG = "acesel-export"
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=PROG, description="Write the frames a bag gives mapping (same flags as acesel-map) "
-                               "as an ACE-layout folder: rgb/, poses/, calibration/, depth/.")
-    p.add_argument("bag", metavar="BAG", help="rosbag2 folder, .mcap/.db3 file or ROS 1 .bag")
+        prog=PROG, description="Write the frames acesel-map would train on (any input it reads; "
+                               "bags with the same flags) as an ACE-layout folder: rgb/, poses/, "
+                               "calibration/, depth/; optionally split into train/ and test/.")
+    p.add_argument("input", metavar="INPUT",
+                   help="ACE-layout folder or SCENE, COLMAP model folder, capture folder "
+                        "(transforms.json or poses_bounds.npy), or bag (rosbag2 folder, .mcap/.db3 "
+                        "file, ROS 1 .bag)")
     p.add_argument("--output", "-o", required=True, metavar="DIR", help="ACE-layout folder to write")
+    p.add_argument("--holdout-every", type=int, default=None, metavar="N",
+                   help="write DIR/train and DIR/test: frame i (sorted by name) is a test frame when "
+                        "i %% N == N // 2 (N >= 2)")
     p.add_argument("--force", action="store_true", help="replace DIR if it exists")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     add_bag_arguments(p)
     return p
+
+
+def holdout_split(frames: list[Frame], every: int) -> tuple[list[Frame], list[Frame]]:
+    """(train, test) of the frames sorted by name: index i is a test frame when i % every ==
+    every // 2."""
+    if every < 2:
+        raise InputError(f"--holdout-every: must be at least 2, got {every}")
+    ordered = sorted(frames, key=lambda f: f.name)
+    test = [f for i, f in enumerate(ordered) if i % every == every // 2]
+    train = [f for i, f in enumerate(ordered) if i % every != every // 2]
+    if not test or not train:
+        raise InputError(f"--holdout-every {every}: {len(ordered)} frame(s) leave "
+                         f"{'no test frame' if not test else 'no training frame'}")
+    return train, test
+
+
+def read_input(args) -> list[Frame]:
+    """The frames acesel-map reads from args.input (bags with the bag flags)."""
+    if is_bag(args.input):
+        from ..data.rosbag import format_summary, read_bag_frames
+
+        frames, summary = read_bag_frames(bag_source_from_args(args.input, args),
+                                          progress=not args.quiet)
+        if not args.quiet:
+            print(format_summary(summary), file=sys.stderr)
+        return frames
+    given = bag_flags_given(args)
+    if given:
+        raise InputError(f"{args.input}: bag options given ({', '.join(given)}), but this is not a bag")
+    from ..data.inputs import frames_from_path
+
+    return frames_from_path(args.input, "train")
 
 
 def export(args) -> Path:
@@ -38,15 +85,21 @@ def export(args) -> Path:
         raise InputError(f"{out}: already exists (use --force to replace it)")
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    src = bag_source_from_args(args.bag, args)
-    frames, summary = read_bag_frames(src, progress=not args.quiet)
-    if not args.quiet:
-        print(format_summary(summary), file=sys.stderr)
+    if args.holdout_every is not None and args.holdout_every < 2:
+        raise InputError(f"--holdout-every: must be at least 2, got {args.holdout_every}")
+    frames = read_input(args)
+    if not frames:
+        raise InputError(f"{args.input}: no frames to export")
+    splits = holdout_split(frames, args.holdout_every) if args.holdout_every else None
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
     old = None
     try:
-        write_ace_folder(frames, tmp)
+        if splits is None:
+            write_ace_folder(frames, tmp)
+        else:
+            write_ace_folder(splits[0], tmp, split="train")
+            write_ace_folder(splits[1], tmp, split="test")
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f"{out.name}.old-", dir=out.parent))
             os.replace(out, old / out.name)
@@ -60,24 +113,18 @@ def export(args) -> Path:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     if not args.quiet:
-        print(f"wrote {len(frames)} frames to {out}", file=sys.stderr)
+        detail = "" if splits is None else f" (train {len(splits[0])}, test {len(splits[1])})"
+        print(f"wrote {len(frames)} frames to {out}{detail}", file=sys.stderr)
     return out
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        export(args)
-    except InputError as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 1
-    except Exception as e:  # noqa: BLE001  (exit 1, one line, no traceback)
-        print(f"{PROG}: error: {type(e).__name__}: {' '.join(str(e).split())}", file=sys.stderr)
-        return 1
+def _main(argv) -> int:
+    export(build_parser().parse_args(argv))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main(PROG, _main, argv)
 
 
 if __name__ == "__main__":

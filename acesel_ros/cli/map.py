@@ -1,4 +1,5 @@
-"""acesel-map: train a map from an image folder (ACE layout), a COLMAP model or a bag."""
+"""acesel-map: train a map from an image folder (ACE layout), a COLMAP model, a capture
+(transforms.json, poses_bounds.npy) or a bag."""
 from __future__ import annotations
 
 import argparse
@@ -12,7 +13,8 @@ from .common import add_common, merge_settings, run_main, settings
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="acesel-map", description=__doc__)
-    p.add_argument("input", help="ACE-layout SCENE or folder, COLMAP model folder, or bag")
+    p.add_argument("input", help="ACE-layout SCENE or folder, COLMAP model folder, capture folder "
+                                  "(transforms.json or poses_bounds.npy), or bag")
     p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
