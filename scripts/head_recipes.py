@@ -3,6 +3,7 @@
 
     python scripts/head_recipes.py --scene SCENE --seconds 170 \
         --recipe wide:head_width=512 --recipe narrow:head_width=256,whiten_dims=128 [--out CSV]
+        --recipe fixed:head_width=256,its=2700     # a fixed iteration count instead of --seconds
 
 The buffer (attention warm-up + fill, with the base preset's settings) is made once per scene
 and kept in --cache, so every recipe trains on the very same samples. Each recipe trains for
@@ -75,7 +76,10 @@ def main() -> int:
     p.add_argument("--seeds", default="0", help="head seeds (comma list), same buffer")
     p.add_argument("--cache", default="runs/head_cache")
     p.add_argument("--out", default=None, help="CSV of the rows (appended)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     device = torch.device("cpu")
     scene = Path(args.scene)
     base = preset(args.base)
@@ -93,16 +97,18 @@ def main() -> int:
     recipes = []
     for spec in args.recipe:
         name, _, fields = spec.partition(":")
-        over = settings(argparse.Namespace(set=[f for f in fields.split(",") if f]))
-        recipes.append((name, over))
+        items = [f for f in fields.split(",") if f]
+        its = [int(f.split("=", 1)[1]) for f in items if f.startswith("its=")]
+        over = settings(argparse.Namespace(set=[f for f in items if not f.startswith("its=")]))
+        recipes.append((name, over, its[0] if its else None))
     centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
     rows = []
     for seed in [int(s) for s in args.seeds.split(",")]:
-        for name, over in recipes:
+        for name, over, its in recipes:
             cfg = preset(args.base, **over, epochs=1e9)
             t = time.perf_counter()
             head, curve = train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
-                                     seconds=args.seconds)
+                                     seconds=None if its else args.seconds, iterations=its)
             train_s = time.perf_counter() - t
             iters = curve[-1][0] + 1
             batch10 = float(np.mean([c[2] for c in curve[-10:]]))

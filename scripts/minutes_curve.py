@@ -55,7 +55,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
     test = read_ace_folder(scene, "test", require_poses=True)
     cfg = preset(pname, **over)
     t0 = time.time()
-    s = train_map(train, map_path, cfg, progress=True)
+    s = train_map(train, map_path, cfg, progress=True, plots_dir=map_path.parent / f"{map_path.stem}_plots")
     map_s = time.time() - t0
     loc = Localizer(map_path)
     errs, times = [], []
@@ -70,6 +70,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
     return {"scene": scene.name, "curve": curve, "preset": pname,
             "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
             "frames_train": len(train), "frames_test": n, "map_s": round(map_s, 1),
+            "attention_s": s["time_s"]["attention"], "fill_s": s["time_s"]["buffer"],
             "head_s": s["time_s"]["heads"], "buffer": s["buffer"],
             "iterations": max(h["iterations"] for h in s["heads"]),
             "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
@@ -80,7 +81,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
             "query_ms": round(float(np.median(times)), 1)}
 
 
-COLUMNS = ["scene", "curve", "preset", "settings", "map_s", "head_s", "buffer", "iterations",
+COLUMNS = ["scene", "curve", "preset", "settings", "map_s", "attention_s", "fill_s", "head_s", "buffer", "iterations",
            "batch_in10", "pct_5cm5deg", "pct_10cm5deg", "med_cm", "med_deg", "query_ms", "map_mb"]
 
 

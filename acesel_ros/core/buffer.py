@@ -96,7 +96,8 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
     per_image = cfg.samples_per_image
     target = cfg.buffer_size
     chunks, have, out_of_time = [], 0, False
-    bar = tqdm(total=target, desc="buffer", unit="feat", disable=not progress, leave=False)
+    desc = "buffer" if stop_at is None else f"buffer (at most {max(0.0, stop_at - time.time()):.0f} s)"
+    bar = tqdm(total=target, desc=desc, unit="feat", disable=not progress, leave=False)
     for _pass in range(50):
         for fi in rng.permutation(len(frames)):
             out_of_time = stop_at is not None and _pass > 0 and time.time() > stop_at

@@ -187,6 +187,7 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
 
 PROBE_ITERATIONS = 6  # timed iterations (after one untimed) that size a time-budgeted head
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
+PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
 def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> float:
@@ -210,6 +211,8 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
     `iterations` replaces the count the config implies (`head_iterations`); `seconds` instead
     sizes it to that wall time, preparation included, from the speed of a few probe iterations
     (`budget_iterations`). A whitened head is folded back to take raw features."""
+    from tqdm import tqdm
+
     t0 = time.perf_counter()
     seed = int(rng.integers(1 << 31))
     data = HeadData.build(buf, frames, cfg, device, rng)
@@ -217,6 +220,9 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
         per_it = iteration_seconds(data, centre, cfg)
         iterations = budget_iterations(seconds - (time.perf_counter() - t0), per_it, len(data), cfg)
     iters = max(1, int(iterations)) if iterations is not None else head_iterations(len(data), cfg)
+    if seconds is not None and progress:
+        tqdm.write(f"{desc}: {iters} iterations of {min(cfg.batch_size, len(data))} fit the "
+                   f"{max(0.0, seconds):.0f} s left ({1e3 * per_it:.0f} ms each on this machine)")
     torch.manual_seed(seed)
     head = _new_head(data, centre, cfg)
     curve = _fit(data, head, cfg, iters, progress, desc)
@@ -264,7 +270,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     if "attention" in config.sampling.strategy:
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
     t_buf = time.time()
-    deadline = t0 + 60.0 * config.minutes - SAVE_RESERVE_S if config.minutes > 0 else None
+    reserve = SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
+    deadline = t0 + 60.0 * config.minutes - reserve if config.minutes > 0 else None
     fill_until = None if deadline is None else t_buf + config.fill_share * max(0.0, deadline - t_buf)
     buf = fill_buffer(prepared, encoder, att, config, device, rng, progress, stop_at=fill_until)
     t_head = time.time()
