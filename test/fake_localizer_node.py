@@ -9,6 +9,8 @@ decoded and which K it passed:
   inliers = g[0, 0]  (g[0, 0] == 7 makes localize() raise);
   pose: rotation FAKE_R, translation (g[0, 1], K[0, 0], K[0, 2]); covariance diag(COV_DIAG).
 Env FAKE_LOCALIZER_DELAY_S (test code only) makes each localize() take that long.
+Map: a map_path that is no file is accepted (nothing is read); an existing file must start with
+FAKE_MAP_MAGIC, else loading raises MapFormatError (one line, as the real map check does).
 """
 from __future__ import annotations
 
@@ -22,12 +24,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from acesel_ros.core.errors import MapFormatError  # noqa: E402
 from acesel_ros.core.geometry import quat_to_rotmat  # noqa: E402
 from acesel_ros.ros.localizer_node import run  # noqa: E402
 
 FAKE_Q_WXYZ = (0.8, 0.2, -0.4, 0.4)  # any non-trivial rotation; normalised by quat_to_rotmat
 FAKE_R = quat_to_rotmat(FAKE_Q_WXYZ)
 COV_DIAG = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06)
+FAKE_MAP_MAGIC = b"FAKE-MAP"
 
 
 @dataclass
@@ -43,6 +47,11 @@ class FakeResult:
 class FakeLocalizer:
     def __init__(self, map_path, encoder_path=None, device="auto", min_inliers=None,
                  image_height=None):
+        if os.path.isfile(map_path):
+            with open(map_path, "rb") as f:
+                if f.read(len(FAKE_MAP_MAGIC)) != FAKE_MAP_MAGIC:
+                    raise MapFormatError(f"{map_path}: not a map (fake engine: no "
+                                         f"{FAKE_MAP_MAGIC.decode()} header)")
         self.image_height = image_height or 480
         self.delay = float(os.environ.get("FAKE_LOCALIZER_DELAY_S", "0"))
 

@@ -161,7 +161,8 @@ class Client:
         from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data, QoSProfile, DurabilityPolicy
+        from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
+                               qos_profile_sensor_data)
         from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
         self._rclpy = rclpy
@@ -187,9 +188,11 @@ class Client:
                                       f"{namespace}/pose_with_covariance",
                                       self._rec(self.poses_cov), 50)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        # what AMCL subscribes with: relative name, reliable, volatile
         self.node.create_subscription(
-            PoseWithCovarianceStamped, "/initialpose", self._rec(self.initialposes),
-            QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            PoseWithCovarianceStamped, f"{namespace}/initialpose", self._rec(self.initialposes),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE))
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_loop, daemon=True)
@@ -233,6 +236,50 @@ class Client:
         """Until the node under test subscribes to our image and camera_info topics."""
         return wait_until(lambda: self.image_pub.get_subscription_count() > 0
                           and self.info_pub.get_subscription_count() > 0, timeout)
+
+    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+        """Call a service of the node under test; None if it is not there or no answer."""
+        cli = self.node.create_client(srv_type, name)
+        try:
+            if not cli.wait_for_service(timeout_sec=timeout):
+                return None
+            future = cli.call_async(request)
+            wait_until(future.done, timeout)
+            return future.result() if future.done() else None
+        finally:
+            self.node.destroy_client(cli)
+
+    def call_async(self, srv_type, name: str, request, timeout: float = 10.0):
+        """Start a service call; the future (the client stays alive with it)."""
+        cli = self.node.create_client(srv_type, name)
+        assert cli.wait_for_service(timeout_sec=timeout), f"no service {name}"
+        future = cli.call_async(request)
+        future.client = cli
+        return future
+
+    def lifecycle_state(self, node: str, timeout: float = 10.0) -> str | None:
+        """Label of `node`'s lifecycle state (lifecycle_msgs/srv/GetState), None if no answer."""
+        from lifecycle_msgs.srv import GetState
+        r = self.call(GetState, f"{node}/get_state", GetState.Request(), timeout)
+        return None if r is None else r.current_state.label
+
+    def change_state(self, node: str, transition: str, timeout: float = 30.0) -> bool | None:
+        """lifecycle_msgs/srv/ChangeState by transition label ('configure', 'activate', ...):
+        the response's success, None if no answer."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        req = ChangeState.Request(transition=Transition(label=transition))
+        r = self.call(ChangeState, f"{node}/change_state", req, timeout)
+        return None if r is None else r.success
+
+    def set_parameters(self, node: str, timeout: float = 10.0, **values):
+        """rcl_interfaces SetParameters; the list of SetParametersResult."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                for k, v in values.items()])
+        r = self.call(SetParameters, f"{node}/set_parameters", req, timeout)
+        return None if r is None else list(r.results)
 
     def close(self):
         try:

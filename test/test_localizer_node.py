@@ -66,8 +66,8 @@ def last_diag_values(client) -> dict:
 
 
 def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
-    with running(tmp_path, {"map_frame": "world_test", "publish_initialpose": True}) as (
-            proc, client):
+    params = {"map_frame": "world_test", "publish_initialpose": True, "base_frame": "base_test"}
+    with running(tmp_path, params) as (proc, client):  # identity camera_to_base
         first = image_msg(grey(150, 42), "mono8", stamp(1234, 5678))
         assert send_until_stamp(client, first), proc.log
         with client.lock:
@@ -85,7 +85,7 @@ def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
         np.testing.assert_allclose(pose_to_matrix(pc.pose.pose), pose_to_matrix(ps.pose),
                                    atol=1e-12)
         np.testing.assert_allclose(np.reshape(pc.pose.covariance, (6, 6)), np.diag(COV_DIAG))
-        # more confident poses: /initialpose was sent once, for the first one
+        # more confident poses: initialpose was sent once, for the first one
         for i in range(3):
             assert send_until_stamp(client, image_msg(grey(200, i), "mono8", stamp(1300 + i)))
         assert wait_until(lambda: len(client.initialposes) >= 1, 5)
@@ -265,7 +265,8 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         described = desc.call(DescribeParameters.Request(names=names), timeout_sec=10)
         from rclpy.parameter import parameter_value_to_python
         got = dict(zip(names, (parameter_value_to_python(v) for v in values)))
-        got["camera_to_base"] = list(got["camera_to_base"])
+        for name in ("camera_to_base", "map_alignment"):
+            got[name] = list(got[name])
         want = dict(declared, map_path="unused-by-the-fake.acesel", max_rate_hz=0.0)
         assert got == want
         assert all(d.description for d in described.descriptors)
@@ -281,3 +282,4 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         results = setp.call(req, timeout_sec=10).results
         assert [r.successful for r in results] == [True, False, False], results
         assert "max_rate_hz must be a number >= 0" in results[1].reason
+        assert "map_path can only be changed while the node is unconfigured" in results[2].reason

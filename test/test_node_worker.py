@@ -4,6 +4,7 @@ from __future__ import annotations
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from acesel_ros.core.errors import InputError
@@ -127,7 +128,8 @@ def test_parse_config_defaults_and_coercion():
     assert cfg.camera_to_base == (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     assert parse_config({"map_path": "m", "image_height": 360}).image_height == 360
     cfg = parse_config({"map_path": 2024, "max_rate_hz": 10, "image_height": 0,
-                        "camera_to_base": [0, 0, 1, 1, 0, 0, 0], "publish_initialpose": "true"})
+                        "camera_to_base": [0, 0, 1, 1, 0, 0, 0], "publish_initialpose": "true",
+                        "base_frame": "base_link"})
     assert cfg.map_path == "2024" and cfg.max_rate_hz == 10.0 and cfg.image_height is None
     assert cfg.camera_to_base == (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
     assert cfg.publish_initialpose is True
@@ -152,11 +154,59 @@ def test_parse_config_errors_name_the_parameter(name, value, reason):
 
 
 def test_runtime_parameters():
-    assert {p.name for p in PARAMS if p.runtime} == {"max_rate_hz", "publish_initialpose"}
+    assert {p.name for p in PARAMS if p.runtime} == {
+        "max_rate_hz", "publish_initialpose", "relocalize_timeout_s", "covariance_scale",
+        "min_position_std_m", "min_rotation_std_deg"}
     assert check_runtime("max_rate_hz", 2) == 2.0
     with pytest.raises(InputError):
         check_runtime("max_rate_hz", -1)
-    with pytest.raises(InputError, match="cannot be changed"):
+    with pytest.raises(InputError, match="cannot be changed while the node is configured"):
         check_runtime("map_path", "x")
     assert all(p.description for p in PARAMS)
     assert set(defaults()) == {p.name for p in PARAMS}
+
+
+def test_initialpose_needs_base_frame():
+    with pytest.raises(InputError) as e:
+        parse_config({"map_path": "m", "publish_initialpose": True})
+    assert "publish_initialpose needs base_frame" in str(e.value)
+    assert "\n" not in str(e.value)
+    cfg = parse_config({"map_path": "m", "publish_initialpose": True, "base_frame": "base"})
+    assert cfg.publish_initialpose and cfg.base_frame == "base"
+
+
+def test_new_parameters_parse_into_typed_records():
+    cfg = parse_config({"map_path": "m"})
+    assert cfg.autostart is True and cfg.relocalize_timeout_s == 5.0
+    assert cfg.alignment.is_identity and cfg.alignment.scale == 1.0
+    assert (cfg.covariance.scale, cfg.covariance.min_position_std_m,
+            cfg.covariance.min_rotation_std_deg) == (1.0, 0.0, 0.0)
+    assert not cfg.gate.uses_track and cfg.gate.min_inliers == 100
+    cfg = parse_config({"map_path": "m", "map_alignment": [1, 2, 3, 0, 0, 0, 2],
+                        "map_alignment_scale": 2, "covariance_scale": 4,
+                        "min_position_std_m": 0.05, "min_rotation_std_deg": 2,
+                        "gate_min_inliers": 40, "gate_confirm_frames": 3, "min_inliers": 80})
+    np.testing.assert_allclose(cfg.alignment.rotation, np.diag([-1.0, -1.0, 1.0]), atol=1e-15)
+    assert list(cfg.alignment.translation) == [1.0, 2.0, 3.0] and cfg.alignment.scale == 2.0
+    assert cfg.covariance.scale == 4.0 and cfg.covariance.min_rotation_std_deg == 2.0
+    assert cfg.gate.low_inliers == 40 and cfg.gate.min_inliers == 80
+    assert cfg.gate.confirm_frames == 3 and cfg.gate.uses_low_inliers
+
+
+@pytest.mark.parametrize("name,value,reason", [
+    ("map_alignment", [0, 0, 0, 1, 0, 0], "map_alignment must be 7 numbers"),
+    ("map_alignment", "identity", "map_alignment must be 7 numbers"),
+    ("map_alignment", [0, 0, 0, 0, 0, 0, 0], "map_alignment needs finite values and a non-zero"),
+    ("map_alignment", [float("nan"), 0, 0, 1, 0, 0, 0], "map_alignment needs finite values"),
+    ("map_alignment_scale", 0.0, "map_alignment_scale must be a number > 0"),
+    ("covariance_scale", -2.0, "covariance_scale must be a number > 0"),
+    ("min_position_std_m", -0.1, "min_position_std_m must be a number >= 0"),
+    ("relocalize_timeout_s", 0, "relocalize_timeout_s must be a number > 0"),
+    ("autostart", "yes", "autostart must be true or false"),
+    ("gate_min_inliers", 150, "gate_min_inliers (150) must not exceed min_inliers (100)"),
+    ("gate_confirm_frames", -1, "gate_confirm_frames must be an integer >= 0"),
+])
+def test_new_parameters_refuse_malformed_values_in_one_line(name, value, reason):
+    with pytest.raises(InputError) as e:
+        parse_config({"map_path": "m.acesel", name: value})
+    assert reason in str(e.value) and "\n" not in str(e.value)

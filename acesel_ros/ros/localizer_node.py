@@ -3,40 +3,58 @@
     ros2 run acesel_ros localizer --ros-args -p map_path:=scene.acesel \
         -r image:=/camera/color/image_raw -r camera_info:=/camera/color/camera_info
 
-Callbacks only hand images to a one-slot mailbox; a single worker thread decodes, undistorts
-and localizes the newest one (at most max_rate_hz per second) and publishes `pose` and
-`pose_with_covariance` stamped with the image's stamp. See docs/ros_node.md.
+A managed (lifecycle) node: `configure` reads the parameters and loads map and encoder,
+`activate` subscribes and publishes, `deactivate` stops, `cleanup` frees the model. With
+`autostart` (the default) it walks itself to active at start-up. Callbacks only hand images to
+a one-slot mailbox; a single worker thread decodes, undistorts and localizes the newest one (at
+most max_rate_hz per second), passes the pose through the gate and publishes `pose` and
+`pose_with_covariance` stamped with the image's stamp; `~/relocalize` sends the next gated pose
+on `initialpose`. See docs/ros_node.md.
 """
 from __future__ import annotations
 
+import functools
 import os
 import re
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
+from ..core.extrinsic import extrinsic_matrix
+from ..core.gating import SequenceGate
+from ..core.memory import release_memory
+from ..core.pose_output import PoseOutput
 from .camera_model import CameraModel, Undistorter, camera_model_from_msg
-from .conversions import (camera_to_base_covariance, camera_to_base_pose, extrinsic_matrix,
-                          pose_stamped, pose_with_covariance_stamped, usable_pose)
+from .conversions import pose_stamped, pose_with_covariance_stamped, stamp_to_sec, usable_pose
 from .image_codec import DecodeError, decode_compressed_msg, decode_image_msg
-from .node_config import PARAMS, NodeConfig, check_runtime, parse_config
+from .lifecycle import current_state, refuse_unavailable_transitions
+from .node_config import (PARAMS, SPECS, NodeConfig, check_runtime, check_value,
+                          covariance_policy, parse_config)
+from .relocalize import Answer, RelocalizeRequests
 from .stats import ERROR, OK, WARN, NodeStats
 from .worker import InferenceWorker
 
 PROG = "acesel-localizer"
 LOG_THROTTLE_S = 5.0
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# what AMCL subscribes `initialpose` with (rclcpp::SystemDefaultsQoS: reliable, volatile)
+INITIALPOSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 
 LocalizerFactory = Callable[..., Any]
 
@@ -45,7 +63,7 @@ def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], dev
                               min_inliers: int, image_height: Optional[int]):
     """The real engine (imported here so that `--help` and bad parameters answer fast). A map
     that fails the map checks (core/mapcheck.py) raises MapFormatError, one line naming the
-    file, the field and its value; the node prints it and exits 2."""
+    file, the field and its value; `configure` fails with it."""
     for name, path in (("map_path", map_path), ("encoder_path", encoder_path)):
         if path is not None and not os.path.isfile(path):
             raise InputError(f"parameter {name}: {path}: no such file")
@@ -54,97 +72,257 @@ def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], dev
                      min_inliers=min_inliers, image_height=image_height)
 
 
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, InputError):
+        return str(exc)
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def _transition(fn):
+    """A transition callback that raises logs one line and returns ERROR (rclpy would turn the
+    exception into ERROR without saying why); the node then runs on_error."""
+    @functools.wraps(fn)
+    def wrapper(self, state):
+        try:
+            return fn(self, state)
+        except Exception as exc:  # noqa: BLE001 - reported, and the state machine recovers
+            self.get_logger().error(f"{fn.__name__.removeprefix('on_')} failed: "
+                                    f"{_one_line(exc)}")
+            return TransitionCallbackReturn.ERROR
+    return wrapper
+
+
 @dataclass
 class _Job:
     msg: Any
     compressed: bool
     camera: CameraModel
     received: float  # time.monotonic() when the callback got it
+    generation: int  # the activation it belongs to
 
 
-class LocalizerNode(Node):
+class LocalizerNode(LifecycleNode):
     """The localizer node. `localizer_factory(**kwargs)` builds the engine from the
-    parameters (map_path, encoder_path, device, min_inliers, image_height); it defaults to
-    acesel_ros.core.localizer.Localizer. Raises InputError on bad parameters or map."""
+    parameters (map_path, encoder_path, device, min_inliers, image_height) in `configure`; it
+    defaults to acesel_ros.core.localizer.Localizer. Configure failures (bad parameters or
+    map: InputError / MapFormatError, or any error loading the engine) fail the transition
+    with a one-line reason in `last_failure` (logged unless `quiet_failures`)."""
 
     def __init__(self, localizer_factory: Optional[LocalizerFactory] = None, *,
                  node_name: str = "localizer", **node_kwargs):
         super().__init__(node_name, **node_kwargs)
-        self._closing = False
+        self._factory = localizer_factory or default_localizer_factory
         self._log_last: dict[str, float] = {}
         self._log_suppressed: dict[str, int] = {}
-        self.config = self._read_parameters()
-        cfg = self.config
-        self._T_base_cam = extrinsic_matrix(cfg.camera_to_base) if cfg.base_frame else None
-        factory = localizer_factory or default_localizer_factory
-        self.localizer = factory(map_path=cfg.map_path, encoder_path=cfg.encoder_path,
-                                 device=cfg.device, min_inliers=cfg.min_inliers,
-                                 image_height=cfg.image_height)
-        self._publish_initialpose = cfg.publish_initialpose
-        self._initialpose_sent = False
+        self.last_failure = ""
+        self.quiet_failures = False
+        self.finalized = False
+        self.stats = NodeStats()
+        self._requests = RelocalizeRequests()
+        self._generation = 0
+        self._active = False
+        self._release()
+        for spec in PARAMS:
+            desc = ParameterDescriptor(name=spec.name, description=spec.description,
+                                       dynamic_typing=True)
+            self.declare_parameter(spec.name, spec.default, desc)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.create_timer(1.0, self._publish_diagnostics)
+        # waits up to relocalize_timeout_s: its own (reentrant) group, so that the default
+        # group (images, lifecycle, parameters, diagnostics) keeps running meanwhile
+        self.create_service(Trigger, "~/relocalize", self._on_relocalize,
+                            callback_group=ReentrantCallbackGroup())
+        refuse_unavailable_transitions(self, self.get_logger().warning)
+
+    def _release(self) -> None:
+        """Forget everything `configure` made (the model goes with the last reference)."""
+        self.config: Optional[NodeConfig] = None
+        self.localizer = None
+        self._output: Optional[PoseOutput] = None
+        self._gate: Optional[SequenceGate] = None
+        self._pose_pub = self._pose_cov_pub = self._initialpose_pub = None
+        self._worker: Optional[InferenceWorker] = None
+        self._subscriptions_made: list = []
         self._camera: Optional[CameraModel] = None
         self._camera_error: Optional[str] = None
         self._camera_key = None
         self._undistort = Undistorter()
-        self.stats = NodeStats()
+        self._initialpose_sent = False
+        self._last_verdict = ""
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._pose_pub = self.create_publisher(PoseStamped, "pose", reliable)
-        self._pose_cov_pub = self.create_publisher(PoseWithCovarianceStamped,
-                                                   "pose_with_covariance", reliable)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._initialpose_pub = self.create_publisher(PoseWithCovarianceStamped,
-                                                      "/initialpose", latched)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", reliable)
+    @property
+    def state(self) -> str:
+        return current_state(self)[1]
 
+    # ----- lifecycle -----
+    @_transition
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            cfg = parse_config({s.name: self.get_parameter(s.name).value for s in PARAMS})
+            T_base_cam = extrinsic_matrix(cfg.camera_to_base) if cfg.base_frame else None
+            # the solver's own bar is the gate's lowest one; the gate applies min_inliers
+            solver_min = cfg.gate.low_inliers if cfg.gate.uses_low_inliers else cfg.min_inliers
+            localizer = self._factory(map_path=cfg.map_path, encoder_path=cfg.encoder_path,
+                                      device=cfg.device, min_inliers=solver_min,
+                                      image_height=cfg.image_height)
+        except Exception as exc:  # noqa: BLE001 - any failure: one line, node stays up
+            self.last_failure = _one_line(exc)
+            if not self.quiet_failures:
+                self.get_logger().error(f"configure failed: {self.last_failure}")
+            return FAILURE
+        self.config, self.localizer, self.last_failure = cfg, localizer, ""
+        self._output = PoseOutput(cfg.alignment, T_base_cam, cfg.covariance)
+        self._gate = SequenceGate(cfg.gate)
+        self._pose_pub = self.create_lifecycle_publisher(PoseStamped, "pose", RELIABLE)
+        self._pose_cov_pub = self.create_lifecycle_publisher(PoseWithCovarianceStamped,
+                                                             "pose_with_covariance", RELIABLE)
+        self._initialpose_pub = self.create_lifecycle_publisher(
+            PoseWithCovarianceStamped, "initialpose", INITIALPOSE_QOS)
+        self.get_logger().info(f"configured: map {cfg.map_path}")
+        return SUCCESS
+
+    @_transition
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        cfg = self.config
+        self._generation += 1
+        self._gate.reset()
+        self._initialpose_sent = False
+        self._camera = self._camera_key = self._camera_error = None
         self._worker = InferenceWorker(self._process, cfg.max_rate_hz, self._on_worker_error)
         self._worker.start()
         if cfg.image_transport == "compressed":
             self._image_topic = self.resolve_topic_name("image") + "/compressed"
-            self.create_subscription(CompressedImage, self._image_topic,
-                                     lambda m: self._on_image(m, True), qos_profile_sensor_data)
+            image = self.create_subscription(CompressedImage, self._image_topic,
+                                             lambda m: self._on_image(m, True),
+                                             qos_profile_sensor_data)
         else:
             self._image_topic = self.resolve_topic_name("image")
-            self.create_subscription(Image, "image", lambda m: self._on_image(m, False),
-                                     qos_profile_sensor_data)
+            image = self.create_subscription(Image, "image", lambda m: self._on_image(m, False),
+                                             qos_profile_sensor_data)
         self._info_topic = self.resolve_topic_name("camera_info")
-        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
-                                 qos_profile_sensor_data)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-
-        if cfg.publish_initialpose and not cfg.base_frame:
-            self.get_logger().warning("publish_initialpose is set but base_frame is empty: "
-                                      "/initialpose will carry the camera optical frame pose")
+        info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
+                                        qos_profile_sensor_data)
+        self._subscriptions_made = [image, info]
+        self._active = True
+        super().on_activate(state)  # enables the lifecycle publishers
         what = f"{cfg.base_frame} (from camera_to_base)" if cfg.base_frame else "camera"
         self.get_logger().info(
             f"ready: map {cfg.map_path}; {self._image_topic} + {self._info_topic} -> "
             f"{self.resolve_topic_name('pose')} ({what} pose in '{cfg.map_frame}'), "
             f"min_inliers {cfg.min_inliers}, max_rate_hz {cfg.max_rate_hz:g}")
+        return SUCCESS
+
+    def _stop_activity(self) -> None:
+        self._active = False
+        for sub in self._subscriptions_made:
+            self.destroy_subscription(sub)
+        self._subscriptions_made = []
+        if self._worker is not None:
+            self._worker.stop(timeout=2.0)
+            self._worker = None
+        self._requests.cancel_all("the node was deactivated before a pose passed the gate")
+
+    @_transition
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._stop_activity()
+        super().on_deactivate(state)
+        self.get_logger().info("deactivated: not subscribed, not publishing")
+        return SUCCESS
+
+    def _free(self) -> None:
+        for pub in (self._pose_pub, self._pose_cov_pub, self._initialpose_pub):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        self._release()
+        release_memory()
+
+    @_transition
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._free()
+        self.get_logger().info("cleaned up: map and model released")
+        return SUCCESS
+
+    @_transition
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        if state.label == "active":
+            self._stop_activity()
+        self._free()
+        self.finalized = True
+        return SUCCESS
+
+    @_transition
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self._stop_activity()
+        self._free()
+        return SUCCESS  # back to unconfigured
 
     # ----- parameters -----
-    def _read_parameters(self) -> NodeConfig:
-        for spec in PARAMS:
-            desc = ParameterDescriptor(name=spec.name, description=spec.description,
-                                       dynamic_typing=True, read_only=not spec.runtime)
-            self.declare_parameter(spec.name, spec.default, desc)
-        return parse_config({s.name: self.get_parameter(s.name).value for s in PARAMS})
-
     def _on_set_parameters(self, params) -> SetParametersResult:
-        runtime = {s.name for s in PARAMS if s.runtime}
-        new = {}
+        state = self.state
+        runtime = {}
         for p in params:
-            if p.name in runtime:
-                try:
-                    new[p.name] = check_runtime(p.name, p.value)
-                except InputError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-        if "max_rate_hz" in new:
-            self._worker.max_rate_hz = new["max_rate_hz"]
-        if "publish_initialpose" in new:
-            self._publish_initialpose = new["publish_initialpose"]
+            spec = SPECS.get(p.name)
+            if spec is None:
+                continue
+            try:
+                if spec.runtime:
+                    runtime[p.name] = check_runtime(p.name, p.value)
+                elif state != "unconfigured":
+                    raise InputError(f"parameter {p.name} can only be changed while the node "
+                                     f"is unconfigured (it is {state}; deactivate and clean "
+                                     "up first)")
+                else:
+                    check_value(p.name, p.value)
+            except InputError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        cfg = self.config
+        if cfg is None or not runtime:
+            return SetParametersResult(successful=True)  # configure reads them
+        if runtime.get("publish_initialpose") and not cfg.base_frame:
+            return SetParametersResult(successful=False, reason=(
+                "parameter publish_initialpose needs base_frame (and camera_to_base): "
+                "initialpose carries the robot base's pose, not the camera's"))
+        cov = {k: (runtime[k] if k in runtime else self.get_parameter(k).value)
+               for k in ("covariance_scale", "min_position_std_m", "min_rotation_std_deg")}
+        changes = {k: v for k, v in runtime.items() if k in NodeConfig.__dataclass_fields__}
+        self.config = replace(cfg, covariance=covariance_policy(cov), **changes)
+        self._output = replace(self._output, covariance=self.config.covariance)
+        if "max_rate_hz" in runtime and self._worker is not None:
+            self._worker.max_rate_hz = runtime["max_rate_hz"]
         return SetParametersResult(successful=True)
+
+    # ----- ~/relocalize -----
+    def _on_relocalize(self, request, response):
+        cfg = self.config
+        if not self._active or cfg is None:
+            refusal = (f"not relocalizing: the node is {self.state}, not active "
+                       "(configure and activate it first)")
+        elif not cfg.base_frame:
+            refusal = ("not relocalizing: initialpose carries the robot base's pose; set "
+                       "base_frame and camera_to_base and configure again")
+        else:
+            refusal = None
+        req = self._requests.open() if refusal is None else None
+        if req is not None and not self._active:  # deactivated meanwhile
+            self._requests.wait(req, 0.0)
+            req, refusal = None, "not relocalizing: the node was deactivated"
+        if req is None:
+            response.success, response.message = False, refusal
+            self.get_logger().warning(refusal)
+            return response
+        timeout = cfg.relocalize_timeout_s
+        before = self.stats.totals["processed"]
+        answer = self._requests.wait(req, timeout)
+        if answer is None:
+            n = self.stats.totals["processed"] - before
+            last = f"; last: {self._last_verdict}" if n and self._last_verdict else ""
+            answer = Answer(False, f"no pose passed the gate within {timeout:g} s "
+                            f"({n} image(s) localized meanwhile{last})")
+        response.success, response.message = answer.success, answer.message
+        log = self.get_logger().info if answer.success else self.get_logger().warning
+        log(f"relocalize: {answer.message}")
+        return response
 
     # ----- callbacks (executor thread; never block) -----
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -160,6 +338,9 @@ class LocalizerNode(Node):
             self._warn(f"ignoring camera_info on {self._info_topic}: {exc}")
 
     def _on_image(self, msg, compressed: bool) -> None:
+        worker = self._worker
+        if not self._active or worker is None:
+            return
         self.stats.received()
         camera = self._camera
         if camera is None:
@@ -169,10 +350,16 @@ class LocalizerNode(Node):
             else:
                 self._reject(f"no camera_info received yet on {self._info_topic}")
             return
-        self._worker.submit(_Job(msg, compressed, camera, time.monotonic()))
+        worker.submit(_Job(msg, compressed, camera, time.monotonic(), self._generation))
 
     # ----- worker thread -----
+    def _current(self, job: _Job) -> bool:
+        return self._active and job.generation == self._generation
+
     def _process(self, job: _Job) -> None:
+        localizer, output, gate = self.localizer, self._output, self._gate
+        if not self._current(job) or localizer is None:
+            return
         try:
             img = decode_compressed_msg(job.msg) if job.compressed else decode_image_msg(job.msg)
             job.camera.check_image_size(img.shape[1], img.shape[0])
@@ -182,36 +369,41 @@ class LocalizerNode(Node):
             return
         t0 = time.perf_counter()
         try:
-            result = self.localizer.localize(img, job.camera.K)
+            result = localizer.localize(img, job.camera.K)
         except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the node
             self._fail(f"localizer failed: {type(exc).__name__}: {exc}")
             return
         inference_ms = getattr(result, "time_ms", None) or (time.perf_counter() - t0) * 1e3
         self.stats.processed(result.inliers, inference_ms)
-        if not result.ok or result.inliers < self.config.min_inliers:
+        if not result.ok or result.pose is None:
+            self._last_verdict = f"{result.inliers} inliers"
             return
         if not usable_pose(result.pose):
             self._fail("localizer returned a pose that is not a finite rigid transform")
             return
-        T, cov = result.pose, result.covariance
-        if self._T_base_cam is not None:
-            if cov is not None:
-                cov = camera_to_base_covariance(cov, T, self._T_base_cam)
-            T = camera_to_base_pose(T, self._T_base_cam)
+        T, cov = output.apply(result.pose, result.covariance)
         stamp, frame = job.msg.header.stamp, self.config.map_frame
-        with_cov = pose_with_covariance_stamped(T, cov, stamp, frame)
-        if self._closing:
+        verdict = gate.feed(stamp_to_sec(stamp), T, result.inliers)
+        self._last_verdict = verdict.reason
+        if not verdict.accepted or not self._current(job):
             return
+        with_cov = pose_with_covariance_stamped(T, cov, stamp, frame)
         self._pose_pub.publish(pose_stamped(T, stamp, frame))
         self._pose_cov_pub.publish(with_cov)
-        if self._publish_initialpose and not self._initialpose_sent:
+        first = self.config.publish_initialpose and not self._initialpose_sent
+        if first or self._requests.wanted(job.received):
             self._initialpose_pub.publish(with_cov)
             self._initialpose_sent = True
-            self.get_logger().info(f"published /initialpose ({result.inliers} inliers)")
+            p = T[:3, 3]
+            msg = (f"published initialpose: {result.inliers} inliers, {self.config.base_frame} "
+                   f"at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) in '{frame}', image stamp "
+                   f"{stamp_to_sec(stamp):.3f}")
+            if not self._requests.answer(job.received, Answer(True, msg, result.inliers)):
+                self.get_logger().info(msg)
         self.stats.published((time.monotonic() - job.received) * 1e3)
 
     def _on_worker_error(self, exc: Exception) -> None:
-        if not self._closing:
+        if self._active:
             self._fail(f"internal error: {type(exc).__name__}: {exc}")
 
     # ----- reporting -----
@@ -236,11 +428,20 @@ class LocalizerNode(Node):
         self._warn(reason)
 
     def _publish_diagnostics(self) -> None:
-        level, message, values = self.stats.window(self._worker.dropped)
+        worker, gate = self._worker, self._gate
+        level, message, values = self.stats.window(worker.dropped if worker else 0)
+        state = self.state
+        if state != "active":
+            level = ERROR if self.last_failure else WARN
+            message = state + (f": configure failed: {self.last_failure}"
+                               if self.last_failure else "")
+        values = [("lifecycle_state", state)] + list(values)
+        if gate is not None:
+            values += [(f"gate_{k}", str(v)) for k, v in gate.counts.items()]
         name = f"{self.get_fully_qualified_name().lstrip('/')}: localization"
-        status = DiagnosticStatus(level=_LEVELS[level], name=name,
-                                  message=message, hardware_id=os.path.basename(
-                                      self.config.map_path))
+        map_path = str(self.get_parameter("map_path").value)
+        status = DiagnosticStatus(level=_LEVELS[level], name=name, message=message,
+                                  hardware_id=os.path.basename(map_path))
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -248,9 +449,12 @@ class LocalizerNode(Node):
         self._diag_pub.publish(arr)
 
     def close(self) -> None:
-        """Stop the worker (waits up to 2 s for a localization in progress)."""
-        self._closing = True
-        self._worker.stop(timeout=2.0)
+        """Stop the worker (waits up to 2 s for a localization in progress) and answer any
+        waiting relocalize request."""
+        self._active = False
+        if self._worker is not None:
+            self._worker.stop(timeout=2.0)
+        self._requests.cancel_all("the node is shutting down")
 
     def destroy_node(self):
         self.close()
@@ -261,15 +465,20 @@ USAGE = f"""usage: {PROG} [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]
        ros2 run acesel_ros localizer --ros-args -p map_path:=MAP.acesel
 
 Localizes camera images against an acesel map and publishes the poses (see docs/ros_node.md).
+A managed (lifecycle) node; autostart:=false leaves it unconfigured for a lifecycle manager.
 Subscribes: image (sensor_msgs/Image), camera_info (sensor_msgs/CameraInfo).
-Publishes: pose (PoseStamped), pose_with_covariance (PoseWithCovarianceStamped), /diagnostics.
+Publishes: pose (PoseStamped), pose_with_covariance (PoseWithCovarianceStamped),
+initialpose (PoseWithCovarianceStamped, on ~/relocalize), /diagnostics.
+Services: ~/relocalize (std_srvs/Trigger), the lifecycle services (~/change_state, ...).
 Parameters (defaults as in config/localizer.yaml):
 """ + "\n".join(f"  {s.name} (default {s.default!r}): {s.description}" for s in PARAMS)
 
 
 def run(argv=None, localizer_factory: Optional[LocalizerFactory] = None) -> int:
-    """Run the node until SIGINT/SIGTERM. argv excludes the program name (None: sys.argv[1:]).
-    Returns the exit status: 0 clean shutdown, 2 bad parameters or map."""
+    """Run the node until SIGINT/SIGTERM or the lifecycle `shutdown` transition. argv excludes
+    the program name (None: sys.argv[1:]). Returns the exit status: 0 clean shutdown, 2 bad
+    parameters or map when autostart's configure fails (with autostart false, a failed
+    configure is a FAILED transition and the node stays up, unconfigured)."""
     args = [PROG] + list(sys.argv[1:] if argv is None else argv)
     try:
         user_args = rclpy.utilities.remove_ros_args(args)[1:]
@@ -291,12 +500,24 @@ def run(argv=None, localizer_factory: Optional[LocalizerFactory] = None) -> int:
     node = None
     try:
         node = LocalizerNode(localizer_factory)
-        executor = SingleThreadedExecutor()
+        try:
+            autostart = check_value("autostart", node.get_parameter("autostart").value)
+        except InputError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 2
+        if autostart:
+            reason = _autostart(node)
+            if reason:
+                print(f"{PROG}: error: {reason}", file=sys.stderr)
+                return 2
+        else:
+            node.get_logger().info("unconfigured, waiting for a lifecycle manager "
+                                   "(autostart is false)")
+        executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
-        executor.spin()
-    except InputError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        while rclpy.ok() and not node.finalized:
+            executor.spin_once(timeout_sec=0.2)
+        executor.shutdown(timeout_sec=2.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -304,6 +525,20 @@ def run(argv=None, localizer_factory: Optional[LocalizerFactory] = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _autostart(node: LocalizerNode) -> Optional[str]:
+    """configure + activate; the one-line reason if either fails (None when active). The
+    reason is returned, not logged, so that the caller's error line is the only one."""
+    node.quiet_failures = True
+    try:
+        if node.trigger_configure() != SUCCESS:
+            return node.last_failure or "configure failed"
+    finally:
+        node.quiet_failures = False
+    if node.trigger_activate() != SUCCESS:
+        return node.last_failure or "activate failed"
+    return None
 
 
 def main(argv=None) -> int:

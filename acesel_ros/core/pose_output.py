@@ -1,0 +1,44 @@
+"""From the localizer's answer to what the node publishes: one pose and covariance pipeline.
+
+    T_acesel_cam, C (the solver's σ²(JᵀJ)⁻¹, or none)
+      1. C <- covariance_scale * C                       (core/covariance.py)
+      2. alignment: the acesel map frame's similarity in map_frame (core/alignment.py):
+         T <- S T,  C <- J_S C J_Sᵀ  (position block x s², rotated)
+      3. base frame, if set: T <- T inv(T_base_cam), C <- lever-arm Jacobian (core/extrinsic.py)
+         (after the alignment: camera_to_base is in metres of the robot, i.e. of map_frame)
+      4. C missing or unusable -> FALLBACK_COVARIANCE
+      5. floors on the diagonal, in map_frame axes (core/covariance.py)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .alignment import Similarity
+from .covariance import (FALLBACK_COVARIANCE, CovariancePolicy, floor_covariance,
+                         scale_covariance, usable_covariance)
+from .extrinsic import camera_to_base_covariance, camera_to_base_pose
+
+
+@dataclass(frozen=True)
+class PoseOutput:
+    alignment: Similarity = field(default_factory=Similarity)
+    T_base_cam: Optional[np.ndarray] = None  # None: publish the camera optical frame
+    covariance: CovariancePolicy = field(default_factory=CovariancePolicy)
+
+    def apply(self, T_acesel_cam: np.ndarray,
+              cov: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(T, C) of the published frame in map_frame."""
+        c = scale_covariance(cov, self.covariance.scale) if usable_covariance(cov) else None
+        T = self.alignment.apply_pose(T_acesel_cam)
+        if c is not None:
+            c = self.alignment.apply_covariance(c)
+        if self.T_base_cam is not None:
+            if c is not None:
+                c = camera_to_base_covariance(c, T, self.T_base_cam)
+            T = camera_to_base_pose(T, self.T_base_cam)
+        if c is None:
+            c = FALLBACK_COVARIANCE
+        return T, floor_covariance(c, self.covariance.floor_variances)
