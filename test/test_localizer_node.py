@@ -4,6 +4,7 @@ and checks what comes back. Own ROS domain per run, a namespace per test, bounde
 from __future__ import annotations
 
 import contextlib
+import math
 import subprocess
 import sys
 import time
@@ -283,3 +284,28 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         assert [r.successful for r in results] == [True, False, False], results
         assert "max_rate_hz must be a number >= 0" in results[1].reason
         assert "map_path can only be changed while the node is unconfigured" in results[2].reason
+
+
+def test_map_alignment_and_covariance_settings_apply_to_every_output(tmp_path):
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)  # Rz(90 deg)
+    params = {"map_alignment": [1.0, 2.0, 3.0, c, 0.0, 0.0, s], "map_alignment_scale": 2.0,
+              "covariance_scale": 4.0, "min_position_std_m": 0.5,
+              "min_rotation_std_deg": 30.0, "base_frame": "base", "publish_initialpose": True}
+    with running(tmp_path, params) as (proc, client):  # identity camera_to_base
+        t = stamp(77, 1)
+        assert send_until_stamp(client, image_msg(grey(150, 42), "mono8", t)), proc.log
+        assert wait_until(lambda: client.poses_cov and client.initialposes, 5)
+        with client.lock:
+            ps, pc, ip = client.poses[-1], client.poses_cov[-1], client.initialposes[0]
+        Rz = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+        # position: 2 * Rz (42, fx 50, cx 32) + (1, 2, 3)
+        want = make_pose(Rz @ FAKE_R, [-99.0, 86.0, 67.0])
+        for m in (ps.pose, pc.pose.pose, ip.pose.pose):
+            np.testing.assert_allclose(pose_to_matrix(m), want, atol=1e-9)
+        # covariance: x4, x/y (and rot x/y) swapped by Rz, positions x s^2 = 4, then floors
+        # 0.5 m (0.25) and 30 deg (0.2741557)
+        r = math.radians(30.0) ** 2
+        want_cov = np.diag([0.32, 0.25, 0.48, r, r, r])
+        for m in (pc, ip):
+            np.testing.assert_allclose(np.reshape(m.pose.covariance, (6, 6)), want_cov,
+                                       atol=1e-12)

@@ -174,3 +174,24 @@ def test_real_engine_corrupt_map_fails_configure_and_the_node_stays_up(tmp_path)
         if client is not None:
             client.close()
         proc.stop()
+
+
+def test_malformed_map_alignment_fails_configure_and_the_node_keeps_running(tmp_path):
+    params = {"map_path": "unused-by-the-fake.acesel", "map_alignment": [0.0] * 7}
+    with managed(tmp_path, params) as (proc, client, node):
+        assert client.change_state(node, "configure") is False
+        assert proc.wait_log("configure failed: parameter map_alignment needs finite values "
+                             "and a non-zero quaternion, got [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "
+                             "0.0]", 5), proc.log
+        # a value of the wrong shape is refused when set; a good one makes configure work
+        results = client.set_parameters(node, map_alignment=[1.0, 2.0])
+        assert results[0].successful is False
+        assert "map_alignment must be 7 numbers" in results[0].reason
+        results = client.set_parameters(node, map_alignment=[1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+        assert results[0].successful is True
+        assert client.change_state(node, "configure") is True
+        assert client.change_state(node, "activate") is True
+        assert send_until_pose(client, stamp(7)), proc.log
+        with client.lock:
+            assert client.poses[-1].pose.position.x == 1.0 + 5.0  # shifted by 1 m in x
+        assert proc.proc.poll() is None and "Traceback" not in proc.log

@@ -136,5 +136,8 @@ def rotation_residuals_deg(fit: Similarity, R_src: np.ndarray, R_dst: np.ndarray
     poses agree once aligned (a check; the fit itself uses positions only)."""
     Rs = np.einsum("ij,njk->nik", fit.rotation, np.asarray(R_src, dtype=np.float64))
     dR = np.einsum("nji,njk->nik", Rs, np.asarray(R_dst, dtype=np.float64))
-    cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
-    return np.degrees(np.arccos(cos))
+    # atan2(sin, cos) of the angle: accurate near 0 (arccos of the trace is not)
+    sin = 0.5 * np.linalg.norm(np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0],
+                                         dR[:, 1, 0] - dR[:, 0, 1]], axis=1), axis=1)
+    cos = (np.trace(dR, axis1=1, axis2=2) - 1) / 2
+    return np.degrees(np.arctan2(sin, cos))
