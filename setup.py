@@ -23,6 +23,7 @@ COMMANDS = [  # console scripts for every install
     "acesel-bench = acesel_ros.cli.bench:main",
     "acesel-export = acesel_ros.cli.export:main",
     "acesel-demo = acesel_ros.cli.demo:main",
+    "acesel-align = acesel_ros.cli.align:main",
     "acesel-localizer = acesel_ros.ros.localizer_node:main",
 ]
 ROS_EXECUTABLES = [  # `ros2 run acesel_ros NAME`; colcon builds only
