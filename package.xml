@@ -7,20 +7,33 @@
     Visual relocalization for ROS 2 by scene coordinate regression (ACE) with attention and
     edge sampled training buffers: map a scene from posed images or a bag, then localize a
     camera in it from single images (node `localizer`, commands `map`, `localize`, `evaluate`).
-    PyTorch has no rosdep key: install it with pip (`pip install torch==2.13.0`, see README).
+    rosdep's python3-torch installs the distribution's PyTorch; the version this package is
+    tested with is pinned in setup.py (`pip install torch==2.13.0`, see README).
   </description>
   <maintainer email="acesel_ros@example.com">acesel_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <!-- launch/localizer.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
-  <!-- torch, safetensors, rosbags: pip dependencies (setup.py install_requires). -->
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-skimage</exec_depend>
+  <!-- safetensors, rosbags, poselib: pip only (setup.py install_requires). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -93,6 +93,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
+        (f"share/{PACKAGE}/launch", ["launch/localizer.launch.py"]),
     ],
     install_requires=REQUIRES,
     extras_require=EXTRAS,

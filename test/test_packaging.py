@@ -15,7 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "acesel_ros"
-SOURCES = ["package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "config", PKG]
+SOURCES = ["package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "config",
+           "launch", PKG]
 ROS_EXECUTABLES = ["map", "localize", "evaluate", "localizer"]
 # The contract's commands (more acesel-* commands may be added; no other names may be).
 COMMANDS = {
@@ -97,6 +98,7 @@ def test_colcon_build_succeeds_without_implicit_installs(colcon_ws):
     assert (prefix / "share/ament_index/resource_index/packages" / PKG).is_file()
     assert (prefix / "share" / PKG / "package.xml").is_file()
     assert (prefix / "share" / PKG / "config/localizer.yaml").is_file()
+    assert (prefix / "share" / PKG / "launch/localizer.launch.py").is_file()
     site = list((prefix / "lib").glob(f"python3*/site-packages/{PKG}"))
     assert len(site) == 1, site
     assert (site[0] / DUMMY_WEIGHTS).is_file(), "package_data weights/*.safetensors not installed"
@@ -254,11 +256,30 @@ def test_manifest_and_versions_agree():
     assert root.findtext("export/build_type") == "ament_python"
     exec_deps = {e.text for e in root.findall("exec_depend")}
     assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "diagnostic_msgs", "std_msgs",
-            "python3-numpy", "python3-opencv"} <= exec_deps
+            "rcl_interfaces", "lifecycle_msgs", "std_srvs", "launch", "launch_ros",
+            "python3-numpy", "python3-opencv", "python3-torch"} <= exec_deps
     init = (ROOT / PKG / "__init__.py").read_text()
     version = re.search(r'^__version__ = "([^"]+)"', init, re.M).group(1)
     assert root.findtext("version") == version
     assert (ROOT / "resource" / PKG).is_file()
+
+
+def test_every_imported_ros_package_is_declared():
+    """Top-level imports of ROS packages (rclpy, *_msgs, *_srvs, *_interfaces, launch,
+    launch_ros, ament_index_python) in the package and the launch file are exec_depends."""
+    import ast
+    ros = re.compile(r"^(rclpy|launch|launch_ros|ament_index_python|\w+_(msgs|srvs|interfaces))$")
+    imported = set()
+    for path in [*(ROOT / PKG).rglob("*.py"), *(ROOT / "launch").glob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module] if isinstance(node, ast.ImportFrom) and node.module
+                     and node.level == 0 else [])
+            imported |= {n.split(".")[0] for n in names if ros.match(n.split(".")[0])}
+    root = ET.parse(ROOT / "package.xml").getroot()
+    declared = {e.text for e in root.findall("exec_depend")}
+    assert {"rclpy", "lifecycle_msgs", "std_srvs", "rcl_interfaces", "launch_ros"} <= imported
+    assert imported <= declared, f"imported but not in package.xml: {sorted(imported - declared)}"
 
 
 def test_params_file_defaults():
@@ -270,6 +291,15 @@ def test_params_file_defaults():
         "device": "auto", "max_rate_hz": 5.0, "publish_initialpose": False,
         "image_height": 0, "image_transport": "raw", "base_frame": "",
         "camera_to_base": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        "autostart": True, "relocalize_timeout_s": 5.0,
+        "map_alignment": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], "map_alignment_scale": 1.0,
+        "covariance_scale": 1.0, "min_position_std_m": 0.0, "min_rotation_std_deg": 0.0,
+        "gate_min_inliers": 0, "gate_max_jump_m": 0.5, "gate_max_jump_deg": 10.0,
+        "gate_confirm_frames": 0,
     }
-    assert all(isinstance(v, float) for v in params["camera_to_base"])  # ROS double array
-    assert isinstance(params["max_rate_hz"], float)
+    for name in ("camera_to_base", "map_alignment"):
+        assert all(isinstance(v, float) for v in params[name])  # ROS double array
+    for name in ("max_rate_hz", "relocalize_timeout_s", "map_alignment_scale",
+                 "covariance_scale", "min_position_std_m", "min_rotation_std_deg",
+                 "gate_max_jump_m", "gate_max_jump_deg"):
+        assert isinstance(params[name], float), name
