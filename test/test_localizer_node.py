@@ -309,3 +309,41 @@ def test_map_alignment_and_covariance_settings_apply_to_every_output(tmp_path):
         for m in (pc, ip):
             np.testing.assert_allclose(np.reshape(m.pose.covariance, (6, 6)), want_cov,
                                        atol=1e-12)
+
+
+def test_sequence_gate_lets_low_inlier_frames_through_on_the_track_and_holds_jumps(tmp_path):
+    params = {"min_inliers": 100, "gate_min_inliers": 40, "gate_confirm_frames": 2,
+              "gate_max_jump_m": 0.5}
+    with running(tmp_path, params) as (proc, client):
+        def diag(key):
+            return int(last_diag_values(client).get(key, -1))
+
+        def xs():
+            with client.lock:
+                return {stamp_to_ns(m.header.stamp): m.pose.position.x for m in client.poses}
+
+        assert send_until_stamp(client, image_msg(grey(150, 0), "mono8", stamp(1)))
+        # 60 inliers < min_inliers, but where the track is: published
+        assert send_until_stamp(client, image_msg(grey(60, 0), "mono8", stamp(2))), proc.log
+        # 60 inliers 50 m away: rejected
+        far_low = image_msg(grey(60, 50), "mono8", stamp(3))
+        assert client.publish_until([(client.image_pub, far_low)],
+                                    lambda: diag("gate_rejected_off_track") >= 1, 8, 0.2)
+        # confident frames 50 m away: the first is held, the second confirms the jump
+        i = 0
+
+        def jumped():
+            return any(x == 50.0 for x in xs().values())
+        deadline = time.monotonic() + 10
+        while not jumped() and time.monotonic() < deadline:
+            client.image_pub.publish(image_msg(grey(150, 50), "mono8", stamp(4, i * 1000)))
+            i += 1
+            wait_until(jumped, 0.1)
+        assert jumped(), proc.log
+        got = xs()
+        assert 3 * 10**9 not in got and 4 * 10**9 not in got  # the rejected and the held one
+        assert got[1 * 10**9] == 0.0 and got[2 * 10**9] == 0.0
+        assert wait_until(lambda: diag("gate_accepted_jumps") == 1, 4), last_diag_values(client)
+        vals = last_diag_values(client)
+        assert vals["gate_held"] == "1" and int(vals["gate_accepted_on_track"]) >= 1
+        assert vals["lifecycle_state"] == "active"
