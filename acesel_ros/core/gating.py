@@ -21,7 +21,7 @@ Pure Python + numpy; the node keeps one gate and resets it on each activation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from typing import Optional
 

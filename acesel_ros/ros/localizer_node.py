@@ -357,8 +357,10 @@ class LocalizerNode(LifecycleNode):
         return self._active and job.generation == self._generation
 
     def _process(self, job: _Job) -> None:
-        localizer, output, gate = self.localizer, self._output, self._gate
-        if not self._current(job) or localizer is None:
+        # one consistent set for this frame (cleanup may drop them meanwhile; runtime
+        # parameter changes apply from the next frame)
+        cfg, localizer, output, gate = self.config, self.localizer, self._output, self._gate
+        if not self._current(job) or localizer is None or cfg is None:
             return
         try:
             img = decode_compressed_msg(job.msg) if job.compressed else decode_image_msg(job.msg)
@@ -382,7 +384,7 @@ class LocalizerNode(LifecycleNode):
             self._fail("localizer returned a pose that is not a finite rigid transform")
             return
         T, cov = output.apply(result.pose, result.covariance)
-        stamp, frame = job.msg.header.stamp, self.config.map_frame
+        stamp, frame = job.msg.header.stamp, cfg.map_frame
         verdict = gate.feed(stamp_to_sec(stamp), T, result.inliers)
         self._last_verdict = verdict.reason
         if not verdict.accepted or not self._current(job):
@@ -390,12 +392,12 @@ class LocalizerNode(LifecycleNode):
         with_cov = pose_with_covariance_stamped(T, cov, stamp, frame)
         self._pose_pub.publish(pose_stamped(T, stamp, frame))
         self._pose_cov_pub.publish(with_cov)
-        first = self.config.publish_initialpose and not self._initialpose_sent
+        first = cfg.publish_initialpose and not self._initialpose_sent
         if first or self._requests.wanted(job.received):
             self._initialpose_pub.publish(with_cov)
             self._initialpose_sent = True
             p = T[:3, 3]
-            msg = (f"published initialpose: {result.inliers} inliers, {self.config.base_frame} "
+            msg = (f"published initialpose: {result.inliers} inliers, {cfg.base_frame} "
                    f"at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) in '{frame}', image stamp "
                    f"{stamp_to_sec(stamp):.3f}")
             if not self._requests.answer(job.received, Answer(True, msg, result.inliers)):
