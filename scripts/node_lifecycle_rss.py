@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import random
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -144,6 +145,7 @@ def main(argv=None) -> int:
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
+        shutil.rmtree(tmp, ignore_errors=True)  # the written map and the ROS logs
     summary = {"cycles": len(rows), "rss_start_mib": round(start, 1),
                "rss_cleaned_first_mib": rows[0]["rss_cleaned_mib"] if rows else None,
                "rss_cleaned_last_mib": rows[-1]["rss_cleaned_mib"] if rows else None,
