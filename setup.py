@@ -23,6 +23,7 @@ COMMANDS = [  # console scripts for every install
     "acesel-bench = acesel_ros.cli.bench:main",
     "acesel-export = acesel_ros.cli.export:main",
     "acesel-demo = acesel_ros.cli.demo:main",
+    "acesel-align = acesel_ros.cli.align:main",
     "acesel-localizer = acesel_ros.ros.localizer_node:main",
 ]
 ROS_EXECUTABLES = [  # `ros2 run acesel_ros NAME`; colcon builds only
@@ -92,6 +93,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
+        (f"share/{PACKAGE}/launch", ["launch/localizer.launch.py"]),
     ],
     install_requires=REQUIRES,
     extras_require=EXTRAS,

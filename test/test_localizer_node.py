@@ -4,6 +4,7 @@ and checks what comes back. Own ROS domain per run, a namespace per test, bounde
 from __future__ import annotations
 
 import contextlib
+import math
 import subprocess
 import sys
 import time
@@ -66,8 +67,8 @@ def last_diag_values(client) -> dict:
 
 
 def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
-    with running(tmp_path, {"map_frame": "world_test", "publish_initialpose": True}) as (
-            proc, client):
+    params = {"map_frame": "world_test", "publish_initialpose": True, "base_frame": "base_test"}
+    with running(tmp_path, params) as (proc, client):  # identity camera_to_base
         first = image_msg(grey(150, 42), "mono8", stamp(1234, 5678))
         assert send_until_stamp(client, first), proc.log
         with client.lock:
@@ -85,7 +86,7 @@ def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
         np.testing.assert_allclose(pose_to_matrix(pc.pose.pose), pose_to_matrix(ps.pose),
                                    atol=1e-12)
         np.testing.assert_allclose(np.reshape(pc.pose.covariance, (6, 6)), np.diag(COV_DIAG))
-        # more confident poses: /initialpose was sent once, for the first one
+        # more confident poses: initialpose was sent once, for the first one
         for i in range(3):
             assert send_until_stamp(client, image_msg(grey(200, i), "mono8", stamp(1300 + i)))
         assert wait_until(lambda: len(client.initialposes) >= 1, 5)
@@ -265,7 +266,8 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         described = desc.call(DescribeParameters.Request(names=names), timeout_sec=10)
         from rclpy.parameter import parameter_value_to_python
         got = dict(zip(names, (parameter_value_to_python(v) for v in values)))
-        got["camera_to_base"] = list(got["camera_to_base"])
+        for name in ("camera_to_base", "map_alignment"):
+            got[name] = list(got[name])
         want = dict(declared, map_path="unused-by-the-fake.acesel", max_rate_hz=0.0)
         assert got == want
         assert all(d.description for d in described.descriptors)
@@ -281,3 +283,67 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         results = setp.call(req, timeout_sec=10).results
         assert [r.successful for r in results] == [True, False, False], results
         assert "max_rate_hz must be a number >= 0" in results[1].reason
+        assert "map_path can only be changed while the node is unconfigured" in results[2].reason
+
+
+def test_map_alignment_and_covariance_settings_apply_to_every_output(tmp_path):
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)  # Rz(90 deg)
+    params = {"map_alignment": [1.0, 2.0, 3.0, c, 0.0, 0.0, s], "map_alignment_scale": 2.0,
+              "covariance_scale": 4.0, "min_position_std_m": 0.5,
+              "min_rotation_std_deg": 30.0, "base_frame": "base", "publish_initialpose": True}
+    with running(tmp_path, params) as (proc, client):  # identity camera_to_base
+        t = stamp(77, 1)
+        assert send_until_stamp(client, image_msg(grey(150, 42), "mono8", t)), proc.log
+        assert wait_until(lambda: client.poses_cov and client.initialposes, 5)
+        with client.lock:
+            ps, pc, ip = client.poses[-1], client.poses_cov[-1], client.initialposes[0]
+        Rz = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+        # position: 2 * Rz (42, fx 50, cx 32) + (1, 2, 3)
+        want = make_pose(Rz @ FAKE_R, [-99.0, 86.0, 67.0])
+        for m in (ps.pose, pc.pose.pose, ip.pose.pose):
+            np.testing.assert_allclose(pose_to_matrix(m), want, atol=1e-9)
+        # covariance: x4, x/y (and rot x/y) swapped by Rz, positions x s^2 = 4, then floors
+        # 0.5 m (0.25) and 30 deg (0.2741557)
+        r = math.radians(30.0) ** 2
+        want_cov = np.diag([0.32, 0.25, 0.48, r, r, r])
+        for m in (pc, ip):
+            np.testing.assert_allclose(np.reshape(m.pose.covariance, (6, 6)), want_cov,
+                                       atol=1e-12)
+
+
+def test_sequence_gate_lets_low_inlier_frames_through_on_the_track_and_holds_jumps(tmp_path):
+    params = {"min_inliers": 100, "gate_min_inliers": 40, "gate_confirm_frames": 2,
+              "gate_max_jump_m": 0.5}
+    with running(tmp_path, params) as (proc, client):
+        def diag(key):
+            return int(last_diag_values(client).get(key, -1))
+
+        def xs():
+            with client.lock:
+                return {stamp_to_ns(m.header.stamp): m.pose.position.x for m in client.poses}
+
+        assert send_until_stamp(client, image_msg(grey(150, 0), "mono8", stamp(1)))
+        # 60 inliers < min_inliers, but where the track is: published
+        assert send_until_stamp(client, image_msg(grey(60, 0), "mono8", stamp(2))), proc.log
+        # 60 inliers 50 m away: rejected
+        far_low = image_msg(grey(60, 50), "mono8", stamp(3))
+        assert client.publish_until([(client.image_pub, far_low)],
+                                    lambda: diag("gate_rejected_off_track") >= 1, 8, 0.2)
+        # confident frames 50 m away: the first is held, the second confirms the jump
+        i = 0
+
+        def jumped():
+            return any(x == 50.0 for x in xs().values())
+        deadline = time.monotonic() + 10
+        while not jumped() and time.monotonic() < deadline:
+            client.image_pub.publish(image_msg(grey(150, 50), "mono8", stamp(4, i * 1000)))
+            i += 1
+            wait_until(jumped, 0.1)
+        assert jumped(), proc.log
+        got = xs()
+        assert 3 * 10**9 not in got and 4 * 10**9 not in got  # the rejected and the held one
+        assert got[1 * 10**9] == 0.0 and got[2 * 10**9] == 0.0
+        assert wait_until(lambda: diag("gate_accepted_jumps") == 1, 4), last_diag_values(client)
+        vals = last_diag_values(client)
+        assert vals["gate_held"] == "1" and int(vals["gate_accepted_on_track"]) >= 1
+        assert vals["lifecycle_state"] == "active"
