@@ -49,15 +49,15 @@ def spread(frames) -> float:
     return float(np.linalg.norm(c - c.mean(0), axis=1).max())
 
 
-def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
+def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto") -> dict:
     curve, pname, over = method
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
-    cfg = preset(pname, **over)
+    cfg = preset(pname, **over, device=device)
     t0 = time.time()
     s = train_map(train, map_path, cfg, progress=True, plots_dir=map_path.parent / f"{map_path.stem}_plots")
     map_s = time.time() - t0
-    loc = Localizer(map_path)
+    loc = Localizer(map_path, device=device)
     errs, times = [], []
     for f in test:
         r = loc.localize(f.load_image(), f.K)
@@ -67,7 +67,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
     unit = 1.0 if metric else 100.0 * spread(train)  # "cm" = 1 % of the spread for real captures
     tr_cm = tr * 100.0 / unit
     n = len(errs)
-    return {"scene": scene.name, "curve": curve, "preset": pname,
+    return {"scene": scene.name, "curve": curve, "preset": pname, "device": str(loc.device),
             "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
             "frames_train": len(train), "frames_test": n, "map_s": round(map_s, 1),
             "attention_s": s["time_s"]["attention"], "fill_s": s["time_s"]["buffer"],
@@ -81,7 +81,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path) -> dict:
             "query_ms": round(float(np.median(times)), 1)}
 
 
-COLUMNS = ["scene", "curve", "preset", "settings", "map_s", "attention_s", "fill_s", "head_s", "buffer", "iterations",
+COLUMNS = ["scene", "curve", "preset", "settings", "device", "map_s", "attention_s", "fill_s", "head_s", "buffer", "iterations",
            "batch_in10", "pct_5cm5deg", "pct_10cm5deg", "med_cm", "med_deg", "query_ms", "map_mb"]
 
 
@@ -92,12 +92,12 @@ def write_report(rows: list[dict], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     with (out / "curve.csv.tmp").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), restval="")
         w.writeheader()
         w.writerows(rows)
     (out / "curve.csv.tmp").replace(out / "curve.csv")
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
-    lines += ["| " + " | ".join(str(r[c]) for c in COLUMNS) + " |" for r in rows]
+    lines += ["| " + " | ".join(str(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
     write_text_atomic(out / "curve.md", "\n".join(lines) + "\n")
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     curves = list(dict.fromkeys(r["curve"] for r in rows))
@@ -133,6 +133,8 @@ def main() -> int:
     p.add_argument("--train", type=int, default=80)
     p.add_argument("--test", type=int, default=50)
     p.add_argument("--height", type=int, default=480)
+    p.add_argument("--scenes-dir", default=None, help="where generated scenes live (default: OUT/scenes)")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--report-only", action="store_true")
     args = p.parse_args()
     out = Path(args.out)
@@ -140,12 +142,12 @@ def main() -> int:
     scenes = []
     for spec in args.scene:
         fam, _, seed = spec.partition(":")
-        scenes.append((ensure_scene(out / "scenes", fam, int(seed or 0), args.train, args.test, args.height), True))
+        scenes.append((ensure_scene(Path(args.scenes_dir) if args.scenes_dir else out / "scenes", fam, int(seed or 0), args.train, args.test, args.height), True))
     for spec in args.folder:
         name, _, d = spec.partition("=")
         scenes.append((Path(d), False))
     rows = []
-    plan = [(sc, metric, m) for m in methods for sc, metric in scenes]
+    plan = [(sc, metric, m) for sc, metric in scenes for m in methods]
     for i, (sc, metric, m) in enumerate(plan, 1):
         key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
         cache = out / "runs" / f"{key}.json"
@@ -155,7 +157,7 @@ def main() -> int:
             continue
         if args.report_only:
             continue
-        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel")
+        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel", args.device)
         write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
         rows.append(row)
         print(f"[{i}/{len(plan)}] " + " ".join(f"{k}={row[k]}" for k in COLUMNS), flush=True)
