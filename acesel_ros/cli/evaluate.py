@@ -14,6 +14,13 @@ from .localize import COLUMNS, localize_frames, poses_csv
 THRESHOLDS = [(0.05, 5.0), (0.10, 10.0), (0.50, 5.0), (5.0, 10.0)]  # (metres, degrees)
 
 
+def spread(poses: list[np.ndarray]) -> float:
+    """Largest distance of a camera from the cameras' mean position (the poses' own units);
+    translation errors divided by it mean the same in metres and in a capture's arbitrary units."""
+    c = np.stack([np.asarray(T)[:3, 3] for T in poses])
+    return max(float(np.linalg.norm(c - c.mean(0), axis=1).max()), 1e-12)
+
+
 def score(rows: list[dict], gts: list[np.ndarray]) -> tuple[list[tuple[float, float]], dict]:
     """Per-frame (rot deg, trans m) errors (inf when not localized) and the summary table."""
     errs = [pose_error(r["pose"], g) if r["ok"] else (np.inf, np.inf) for r, g in zip(rows, gts)]
@@ -22,7 +29,8 @@ def score(rows: list[dict], gts: list[np.ndarray]) -> tuple[list[tuple[float, fl
     n = max(1, len(errs))
     summary = {"frames": len(errs), "localized": int(sum(r["ok"] for r in rows)),
                "median_rot_deg": float(np.median(rot)) if errs else float("nan"),
-               "median_trans_cm": float(np.median(tr) * 100) if errs else float("nan")}
+               "median_trans_cm": float(np.median(tr) * 100) if errs else float("nan"),
+               "median_trans_pct_spread": 100.0 * float(np.median(tr)) / spread(gts) if errs else float("nan")}
     for m, d in THRESHOLDS:
         summary[f"within_{int(m * 100)}cm_{int(d)}deg_pct"] = 100.0 * float(np.sum((tr < m) & (rot < d))) / n
     return errs, summary
@@ -32,7 +40,8 @@ def table(summary: dict) -> str:
     lines = ["| metric | value |", "| --- | --- |",
              f"| frames localized | {summary['localized']}/{summary['frames']} |",
              f"| median rotation error | {summary['median_rot_deg']:.2f} deg |",
-             f"| median translation error | {summary['median_trans_cm']:.1f} cm |"]
+             f"| median translation error | {summary['median_trans_cm']:.1f} cm |",
+             f"| median translation error / camera spread | {summary['median_trans_pct_spread']:.2f} % |"]
     for m, d in THRESHOLDS:
         lines.append(f"| within {m * 100:g} cm / {d:g} deg | "
                      f"{summary[f'within_{int(m * 100)}cm_{int(d)}deg_pct']:.1f} % |")
