@@ -97,8 +97,8 @@ PRESETS = {
     "cpu_long": _CPU_LONG,
     "cpu_wide": {**_CPU_LONG, "head_width": 512},
     # a wall-clock budget instead of a schedule: buffer and head iterations sized to this machine
-    "budget": {**_CPU, "minutes": 4.5, "buffer_size": 2_000_000, "max_iterations": 0, "epochs": 50.0,
-               "batch_size": 2048,
+    "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
+               "epochs": 50.0, "batch_size": 2048,
                "whiten_dims": 128},
     "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
                  epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,

@@ -147,8 +147,9 @@ class HeadData:
 
 
 def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, progress: bool,
-         desc: str) -> list:
-    """The training loop: AdamW, one-cycle schedule over `iters`; the curve of (iter, loss, in10)."""
+         desc: str, stamps: list | None = None) -> list:
+    """The training loop: AdamW, one-cycle schedule over `iters`; the curve of (iter, loss, in10).
+    `stamps`, if given, receives time.perf_counter() after each iteration."""
     from tqdm import tqdm
 
     n, device = len(data), data.feats.device
@@ -177,6 +178,10 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
         if it % 10 == 0 or it == iters - 1:
             curve.append((it, loss.item(), st["inlier10"]))
             bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
+        if stamps is not None:
+            if data.feats.device.type == "cuda":
+                torch.cuda.synchronize()
+            stamps.append(time.perf_counter())
     return curve
 
 
@@ -185,22 +190,18 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
                           blocks=cfg.head_blocks, centre=centre).to(data.feats.device)
 
 
-PROBE_ITERATIONS = 6  # timed iterations (after one untimed) that size a time-budgeted head
+PROBE_ITERATIONS = 8  # timed iterations that size a time-budgeted head
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
 def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> float:
-    """Wall time of one training iteration on this machine, measured on a throw-away head."""
-    cuda = data.feats.device.type == "cuda"
-    _fit(data, _new_head(data, centre, cfg), cfg, 1, False, "probe")
-    if cuda:
-        torch.cuda.synchronize()
-    t = time.perf_counter()
-    _fit(data, _new_head(data, centre, cfg), cfg, PROBE_ITERATIONS, False, "probe")
-    if cuda:
-        torch.cuda.synchronize()
-    return (time.perf_counter() - t) / PROBE_ITERATIONS
+    """Wall time of one training iteration on this machine: the mean over PROBE_ITERATIONS
+    iterations of a throw-away head, after its first two (the optimiser's state is allocated
+    then, and they run slower than the rest)."""
+    stamps: list = []
+    _fit(data, _new_head(data, centre, cfg), cfg, PROBE_ITERATIONS + 2, False, "probe", stamps)
+    return (stamps[-1] - stamps[1]) / PROBE_ITERATIONS
 
 
 def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
