@@ -143,3 +143,27 @@ def test_fill_buffer_stops_at_its_deadline_after_one_full_pass():
     assert len(full) > 5 * 4 * 2  # without a deadline it makes many passes
     assert len(late) == 5 * 4  # a deadline already past: exactly one pass, 4 cells per frame
     assert sorted(late.frame.tolist()) == sorted(list(range(5)) * 4)
+
+
+def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
+    """`acesel-map --minutes` end to end on a tiny room: the map records its budget, the buffer
+    stopped early, the head's iterations came from the measured speed (not the preset's 1500),
+    and the map passes the loader's checks."""
+    import json
+
+    from acesel_ros.cli.map import main as map_main
+    from acesel_ros.core.mapcheck import check_map
+    from acesel_ros.data.synthetic import generate_scene
+
+    scene = generate_scene(tmp_path / "s", seed=4, n_train=8, n_test=1, height=120)
+    out = tmp_path / "m.acesel"
+    rc = map_main([str(scene), "--output", str(out), "--preset", "test", "--minutes", "0.4", "--quiet",
+                   "--sampling", "random", "--set", "buffer_size=400000", "--set", "whiten_dims=32"])
+    assert rc == 0
+    meta = check_map(out).metadata
+    summary = meta["summary"]
+    assert summary["budget_s"] == 24.0 and meta["config"]["minutes"] == 0.4
+    assert summary["buffer"] < 400_000  # the fill's deadline stopped it, after at least one pass
+    assert summary["buffer"] >= 8 * 100
+    assert summary["heads"][0]["iterations"] != 1500 and summary["heads"][0]["iterations"] > 10
+    assert json.dumps(summary)  # plain JSON

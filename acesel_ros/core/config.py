@@ -7,6 +7,11 @@ time, and clearly better maps (docs/encoder.md, "mapping budget"). `cpu_wide`, t
 `acesel-map`, is `cpu_long` with the paper's 512-wide head: about 1.45x `cpu_long`'s mapping time,
 a 3.2 MB map, and better maps where the scene is textured and the queries see other lighting or
 occluders (docs/encoder.md, "Session 5" and "Session 6").
+`budget` maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 % of
+the time left after the attention warm-up fills the buffer, the rest trains a 256-wide head on
+whitened features with batch 2048, its iteration count sized from the speed measured on the
+machine (docs/method.md, "Head training under a time budget"). On an 80-frame room it maps in
+42 % of `cpu_wide`'s time at about its accuracy (docs/benchmarks.md, "Map quality per minute").
 `test` is a tiny setting for the test suite only.
 """
 from __future__ import annotations
