@@ -127,7 +127,7 @@ def test_train_head_sizes_its_iterations_to_the_seconds_given(monkeypatch):
     assert curve[-1][0] + 1 == 15
 
 
-def test_fill_buffer_stops_at_its_deadline_after_one_full_pass():
+def test_fill_buffer_stops_when_told_but_after_one_full_pass():
     from acesel_ros.core.buffer import fill_buffer
     from acesel_ros.core.encoder import FastEncoder
 
@@ -139,9 +139,9 @@ def test_fill_buffer_stops_at_its_deadline_after_one_full_pass():
     enc = FastEncoder().eval()
     full = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False)
     late = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False,
-                       stop_at=time.time() - 1.0)
+                       stop=lambda have: True)
     assert len(full) > 5 * 4 * 2  # without a deadline it makes many passes
-    assert len(late) == 5 * 4  # a deadline already past: exactly one pass, 4 cells per frame
+    assert len(late) == 5 * 4  # told to stop at once: exactly one pass, 4 cells per frame
     assert sorted(late.frame.tolist()) == sorted(list(range(5)) * 4)
 
 
@@ -167,3 +167,15 @@ def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
     assert summary["buffer"] >= 8 * 100
     assert summary["heads"][0]["iterations"] != 1500 and summary["heads"][0]["iterations"] > 10
     assert json.dumps(summary)  # plain JSON
+
+
+def test_fill_stops_at_its_share_of_the_time_or_when_the_head_would_lack_epochs():
+    from acesel_ros.core.trainer import fill_stop
+
+    now = [100.0]
+    cfg = preset("test", fill_share=0.4, min_epochs=10.0)
+    stop = fill_stop(deadline=200.0, head_rate=1000.0, cfg=cfg, clock=lambda: now[0])
+    now[0] = 120.0  # 80 s left: the head can pass over 8000 features 10 times
+    assert not stop(7999) and stop(8001)
+    now[0] = 140.1  # past 40 % of the 100 s: stop whatever the buffer
+    assert stop(0)

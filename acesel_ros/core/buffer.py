@@ -9,6 +9,7 @@ uses the original K and pose exactly, whatever the warp.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -86,21 +87,19 @@ def encode(encoder, grey: np.ndarray, device) -> torch.Tensor:
 
 
 def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingConfig, device,
-                rng: np.random.Generator, progress: bool = True, stop_at: float | None = None) -> Buffer:
-    """Fill the buffer by passes over the (shuffled) frames until full or 50 passes, or, with
-    `stop_at` (a time.time() value), until then, but never before one full pass."""
-    import time
-
+                rng: np.random.Generator, progress: bool = True,
+                stop: Callable[[int], bool] | None = None, desc: str = "buffer") -> Buffer:
+    """Fill the buffer by passes over the (shuffled) frames until full or 50 passes, or until
+    `stop(features so far)`, asked before each image after the first full pass, says so."""
     from tqdm import tqdm
 
     per_image = cfg.samples_per_image
     target = cfg.buffer_size
     chunks, have, out_of_time = [], 0, False
-    desc = "buffer" if stop_at is None else f"buffer (at most {max(0.0, stop_at - time.time()):.0f} s)"
     bar = tqdm(total=target, desc=desc, unit="feat", disable=not progress, leave=False)
     for _pass in range(50):
         for fi in rng.permutation(len(frames)):
-            out_of_time = stop_at is not None and _pass > 0 and time.time() > stop_at
+            out_of_time = stop is not None and _pass > 0 and stop(have)
             if have >= target or out_of_time:
                 break
             pf = frames[fi]

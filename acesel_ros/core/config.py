@@ -83,6 +83,8 @@ class MappingConfig:
     # set from the speed measured on this machine (at most `epochs` passes over the buffer)
     minutes: float = 0.0
     fill_share: float = 0.3
+    # and it stops earlier once the head could no longer pass over the buffer this many times
+    min_epochs: float = 12.0
     heads: int = 1
     seed: int = 0
     device: str = "auto"
@@ -139,6 +141,8 @@ def preset(name: str = "cpu", **overrides) -> MappingConfig:
         raise InputError(f"minutes: must be at least 0 (0 = no time budget), got {cfg.minutes}")
     if not 0.0 < cfg.fill_share < 1.0:
         raise InputError(f"fill_share: must lie in (0, 1), got {cfg.fill_share}")
+    if cfg.min_epochs <= 0:
+        raise InputError(f"min_epochs: must be above 0, got {cfg.min_epochs}")
     if cfg.whiten_dims < 0:
         raise InputError(f"whiten_dims: must be at least 0 (0 = off), got {cfg.whiten_dims}")
     if cfg.heads < 1:

@@ -240,6 +240,32 @@ def budget_iterations(seconds: float, per_iteration: float, n: int, cfg: Mapping
     return max(1, min(cap, int(seconds / max(per_iteration, 1e-9))))
 
 
+def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) -> float:
+    """Training samples per second of the configured head on this machine, measured before the
+    buffer exists on random features (the cost of an iteration does not depend on them)."""
+    n = 4 * cfg.batch_size
+    g = torch.Generator().manual_seed(0)
+    dummy = Buffer(feats=torch.rand(n, 512, generator=g).half(), pix=torch.rand(n, 2, generator=g),
+                   frame=torch.zeros(n, dtype=torch.int64), gt=torch.zeros(n, 3),
+                   gt_valid=torch.zeros(n, dtype=torch.bool))
+    data = HeadData.build(dummy, frames[:1], cfg, device, np.random.default_rng(0))
+    return cfg.batch_size / max(iteration_seconds(data, np.zeros(3), cfg), 1e-9)
+
+
+def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.time):
+    """When a time-budgeted fill stops: once `fill_share` of the time left at its start has
+    passed, or once the head could no longer pass over the buffer `min_epochs` times in the
+    time then left (at `head_rate` samples per second), whichever comes first. A scene whose
+    frames give many cells fills fast and would otherwise leave the head too little time."""
+    start = clock()
+    until = start + cfg.fill_share * max(0.0, deadline - start)
+
+    def stop(have: int) -> bool:
+        now = clock()
+        return now > until or have * cfg.min_epochs > (deadline - now) * head_rate
+    return stop
+
+
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
     """The mapping images shown in the sampling overlay: among up to 30 spread over the
     sequence, those at these quantiles of edge density (a plain view, a typical one and a
@@ -273,8 +299,11 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     t_buf = time.time()
     reserve = SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
     deadline = t0 + 60.0 * config.minutes - reserve if config.minutes > 0 else None
-    fill_until = None if deadline is None else t_buf + config.fill_share * max(0.0, deadline - t_buf)
-    buf = fill_buffer(prepared, encoder, att, config, device, rng, progress, stop_at=fill_until)
+    stop, desc = None, "buffer"
+    if deadline is not None:
+        stop = fill_stop(deadline, head_samples_per_s(prepared, config, device), config)
+        desc = f"buffer (at most {config.fill_share * max(0.0, deadline - time.time()):.0f} s)"
+    buf = fill_buffer(prepared, encoder, att, config, device, rng, progress, stop=stop, desc=desc)
     t_head = time.time()
     positions = np.stack([p.c2w[:3, 3] for p in prepared])
     k = min(config.heads, len(prepared))
