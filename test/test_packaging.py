@@ -218,7 +218,8 @@ def test_wheel_declares_only_acesel_commands(wheel):
     assert f"{PKG}/{DUMMY_WEIGHTS}" in names
     data = {n.split(".data/data/", 1)[1] for n in names if ".data/data/" in n}
     assert data == {"share/ament_index/resource_index/packages/acesel_ros",
-                    "share/acesel_ros/package.xml", "share/acesel_ros/config/localizer.yaml"}
+                    "share/acesel_ros/package.xml", "share/acesel_ros/config/localizer.yaml",
+                    "share/acesel_ros/launch/localizer.launch.py"}
 
 
 def test_wheel_metadata_pins_torch(wheel):
