@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
                    help=f"mapping budget (default {DEFAULT_MAP_PRESET}; budget: within --minutes "
-                        "(5.5 by default) sized to this machine, about 2.4x faster; cpu_long: its "
+                        "(5.5 by default) sized to this machine, 2-2.4x faster, less accurate within 5 cm; cpu_long: its "
                         "256-wide head, about 1.45x faster; cpu: about 3.5x faster, less accurate; "
                         "paper: ACE's, for a GPU)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",

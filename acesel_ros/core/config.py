@@ -10,8 +10,9 @@ occluders (docs/encoder.md, "Session 5" and "Session 6").
 `budget` maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 % of
 the time left after the attention warm-up fills the buffer, the rest trains a 256-wide head on
 whitened features with batch 2048, its iteration count sized from the speed measured on the
-machine (docs/method.md, "Head training under a time budget"). On an 80-frame room it maps in
-42 % of `cpu_wide`'s time at about its accuracy (docs/benchmarks.md, "Map quality per minute").
+machine (docs/method.md, "Head training under a time budget"). On 80-frame rooms it maps in
+42-49 % of `cpu_wide`'s time, level within 10 cm / 5° and behind within 5 cm / 5°
+(docs/benchmarks.md, "Map quality per minute").
 `test` is a tiny setting for the test suite only.
 """
 from __future__ import annotations
