@@ -6,7 +6,7 @@ scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md); the benchmarks and
 time, and clearly better maps (docs/encoder.md, "mapping budget"). `cpu_wide`, the default of
 `acesel-map`, is `cpu_long` with the paper's 512-wide head: about 1.45x `cpu_long`'s mapping time,
 a 3.2 MB map, and better maps where the scene is textured and the queries see other lighting or
-occluders (docs/encoder.md, "Session 5" and "Session 6").
+occluders (docs/benchmarks.md, "Encoder and mapping budget").
 `budget` maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 % of
 the time left after the attention warm-up fills the buffer, the rest trains a 256-wide head on
 whitened features with batch 2048, its iteration count sized from the speed measured on the
@@ -32,7 +32,7 @@ class SamplingConfig:
     canny_low: float = 50.0
     canny_high: float = 150.0
     # share of each image's buffer samples drawn uniformly from the valid cells the strategy
-    # leaves out (0 = the strategy alone, the paper's setting); see docs/encoder.md, "Session 10"
+    # leaves out (0 = the strategy alone, the paper's setting); see docs/method.md
     random_share: float = 0.0
 
 

@@ -110,10 +110,15 @@ def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, d
     return att, curve
 
 
+def epoch_iterations(n: int, cfg: MappingConfig) -> int:
+    """Iterations that make `epochs` passes over an n-feature buffer (the batch shrinks to n)."""
+    return max(1, int(cfg.epochs * n / max(1, min(cfg.batch_size, n))))
+
+
 def head_iterations(n: int, cfg: MappingConfig) -> int:
     """Head iterations on an n-feature buffer: `epochs` passes over it, at most `max_iterations`
     (0 = no cap). So `max_iterations` only counts where the buffer holds enough epochs' worth."""
-    iters = max(1, int(cfg.epochs * n / max(1, min(cfg.batch_size, n))))
+    iters = epoch_iterations(n, cfg)
     return min(iters, cfg.max_iterations) if cfg.max_iterations else iters
 
 
@@ -236,8 +241,7 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
 def budget_iterations(seconds: float, per_iteration: float, n: int, cfg: MappingConfig) -> int:
     """Head iterations that fit in `seconds`, at most `epochs` passes over an n-feature buffer
     (a fast machine stops there rather than overfit); `max_iterations` does not apply."""
-    cap = max(1, int(cfg.epochs * n / max(1, min(cfg.batch_size, n))))
-    return max(1, min(cap, int(seconds / max(per_iteration, 1e-9))))
+    return max(1, min(epoch_iterations(n, cfg), int(seconds / max(per_iteration, 1e-9))))
 
 
 def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) -> float:
