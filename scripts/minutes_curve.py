@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from acesel_ros.cli.common import settings, write_text_atomic
+from acesel_ros.cli.common import settings
+from acesel_ros.core.atomic import write_text_atomic
 from acesel_ros.core.config import preset
 from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.localizer import Localizer

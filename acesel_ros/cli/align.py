@@ -30,7 +30,8 @@ import numpy as np
 from ..core.alignment import AlignmentFit, rotation_residuals_deg, umeyama
 from ..core.errors import InputError
 from ..core.geometry import quat_to_rotmat
-from .common import run_main, write_text_atomic
+from ..core.atomic import write_text_atomic
+from .common import run_main
 
 PROG = "acesel-align"
 T_COLS = ("tx", "ty", "tz")

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from . import bench_report as rep
-from .common import merge_settings, run_main, settings, write_text_atomic
+from ..core.atomic import write_text_atomic
+from .common import merge_settings, run_main, settings
 
 SIGMAS = "0.1,0.2,0.3,0.4,0.5"
 GAMMAS = "5,7"

@@ -1,12 +1,11 @@
-"""What every command shares: exit codes (SPEC §3), one-line errors, atomic text output,
+"""What every command shares: exit codes (SPEC §3), one-line errors,
 `--set FIELD=VALUE` config overrides."""
 from __future__ import annotations
 
 import json
 import os
 import sys
-import tempfile
-from pathlib import Path
+
 
 from ..core.errors import InputError
 
@@ -28,22 +27,6 @@ def run_main(prog: str, fn, argv=None) -> int:
         print(f"{prog}: internal error: {type(e).__name__}: {msg} (set ACESEL_DEBUG=1 for a traceback)",
               file=sys.stderr)
         return 1
-
-
-def write_text_atomic(path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def add_common(parser) -> None:

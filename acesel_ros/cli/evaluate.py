@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.geometry import pose_error
-from .common import add_common, run_main, write_text_atomic
+from ..core.atomic import write_text_atomic
+from .common import add_common, run_main
 from .localize import COLUMNS, localize_frames, poses_csv
 
 THRESHOLDS = [(0.05, 5.0), (0.10, 10.0), (0.50, 5.0), (5.0, 10.0)]  # (metres, degrees)

@@ -8,17 +8,16 @@ PNG, their pinhole K, camera-to-world poses in OpenCV axes; each frame keeps its
 With --holdout-every N, frame i of the frames sorted by name goes to DIR/test when
 i % N == N // 2 and to DIR/train otherwise, so `acesel-map DIR` maps the train split and
 `acesel-evaluate --map MAP DIR` scores the held-out one.
-Everything is written into DIR.tmp-XXXX beside DIR, then renamed: a failure leaves no DIR.
+Everything is written into a temporary folder beside DIR, then renamed: a failure leaves no DIR
+(and a replaced DIR is removed only once the new one is in place).
 """
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
+from ..core.atomic import atomic_dir
 from ..core.errors import InputError
 from ..core.frames import Frame
 from ..data.ace_layout import write_ace_folder
@@ -91,27 +90,12 @@ def export(args) -> Path:
     if not frames:
         raise InputError(f"{args.input}: no frames to export")
     splits = holdout_split(frames, args.holdout_every) if args.holdout_every else None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
-    old = None
-    try:
+    with atomic_dir(out, replace=True) as tmp:
         if splits is None:
             write_ace_folder(frames, tmp)
         else:
             write_ace_folder(splits[0], tmp, split="train")
             write_ace_folder(splits[1], tmp, split="test")
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f"{out.name}.old-", dir=out.parent))
-            os.replace(out, old / out.name)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and not out.exists() and (old / out.name).exists():
-            os.replace(old / out.name, out)  # put the previous folder back
-        raise
-    finally:
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
     if not args.quiet:
         detail = "" if splits is None else f" (train {len(splits[0])}, test {len(splits[1])})"
         print(f"wrote {len(frames)} frames to {out}{detail}", file=sys.stderr)

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 
 from ..core.geometry import rotmat_to_quat
-from .common import add_common, run_main, write_text_atomic
+from ..core.atomic import write_text_atomic
+from .common import add_common, run_main
 
 COLUMNS = ["name", "ok", "qw", "qx", "qy", "qz", "tx", "ty", "tz", "inliers", "time_ms"]
 

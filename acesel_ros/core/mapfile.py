@@ -3,8 +3,8 @@
 A map file is a safetensors file whose metadata holds one key, "acesel", a JSON object with at
 least "format_version" (FORMAT_VERSION) and "encoder_sha256" (see `weights_sha256`) besides
 whatever the trainer records (sampling and training settings, scene centre, cluster centres).
-Files are written atomically: serialised in memory, written to a temp file in the target's
-directory, fsync'd and moved into place with os.replace; a failed save leaves nothing behind.
+Files are serialised in memory and written with `atomic.write_bytes_atomic`: a failed save
+leaves nothing behind.
 Loading reads and checks the header first (its tensors must tile the data exactly, and the data
 must end where the file ends) before any tensor data is read, so that a bad file is refused with
 one line naming it (MapFormatError for maps, InputError for weights files). This module knows
@@ -16,7 +16,6 @@ import hashlib
 import json
 import math
 import os
-import secrets
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import torch
 from safetensors.torch import load as _st_load
 from safetensors.torch import save as _st_save
 
+from .atomic import write_bytes_atomic
 from .errors import InputError, MapFormatError
 
 FORMAT_VERSION = 1
@@ -49,34 +49,6 @@ def weights_sha256(tensors: dict[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory, not a file name")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # umask applies
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename itself durable; not every filesystem allows this
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-
 
 def save_tensors(path, tensors: dict[str, torch.Tensor],
                  metadata: Optional[dict[str, str]] = None) -> None:
@@ -90,7 +62,7 @@ def save_tensors(path, tensors: dict[str, torch.Tensor],
             raise TypeError(f"tensor {name!r}: expected a str name and a torch.Tensor, "
                             f"got {type(t).__name__}")
         flat[name] = t.detach().to("cpu", copy=True).contiguous()  # copies: no shared storage
-    _write_atomic(Path(path), _st_save(flat, metadata))
+    write_bytes_atomic(Path(path), _st_save(flat, metadata))
 
 
 Tensors = dict[str, torch.Tensor]

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from ..core.atomic import write_bytes_atomic
 from ..core.errors import InputError
 from ..core.frames import Frame, read_image
 from ..core.geometry import intrinsics, is_rigid, valid_intrinsics
@@ -227,20 +226,6 @@ def read_ace_folder(path, split: str = "train", require_poses: bool = True) -> l
     return frames
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def _check_name(name: str) -> None:
     if not name or name in (".", "..") or "/" in name or "\\" in name or name.startswith("."):
         raise InputError(f"frame name '{name}' cannot be used as a file name")
@@ -271,19 +256,19 @@ def write_ace_folder(frames: list[Frame], out_dir, split: str | None = None) -> 
         ok, buf = cv2.imencode(".png", enc)
         if not ok:
             raise InputError(f"{fr.source or fr.name}: cannot encode image as PNG")
-        _atomic_write(folder / "rgb" / f"{fr.name}.png", buf.tobytes())
+        write_bytes_atomic(folder / "rgb" / f"{fr.name}.png", buf.tobytes())
 
         K = np.asarray(fr.K, dtype=np.float64).reshape(3, 3)
-        _atomic_write(folder / "calibration" / f"{fr.name}.txt",
+        write_bytes_atomic(folder / "calibration" / f"{fr.name}.txt",
                       "".join(" ".join(f"{v:.17g}" for v in row) + "\n" for row in K).encode())
         if fr.pose is not None:
             T = np.asarray(fr.pose, dtype=np.float64).reshape(4, 4)
-            _atomic_write(folder / "poses" / f"{fr.name}.txt",
+            write_bytes_atomic(folder / "poses" / f"{fr.name}.txt",
                           "".join(" ".join(f"{v:.9f}" for v in row) + "\n" for row in T).encode())
         depth = fr.load_depth() if fr.load_depth is not None else None
         if depth is not None:
             (folder / "depth").mkdir(exist_ok=True)
             bio = io.BytesIO()
             np.save(bio, np.asarray(depth, dtype=np.float32), allow_pickle=False)
-            _atomic_write(folder / "depth" / f"{fr.name}.npy", bio.getvalue())
+            write_bytes_atomic(folder / "depth" / f"{fr.name}.npy", bio.getvalue())
     return folder
