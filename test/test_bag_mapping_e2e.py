@@ -16,6 +16,7 @@ from acesel_ros.core.geometry import make_pose  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
 from acesel_ros.data.rosbag import BagSource, read_bag_frames  # noqa: E402
 from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from tiny_config import tiny_preset
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),
                                 reason=f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet")
@@ -57,7 +58,7 @@ def test_map_from_bag_and_localize(tmp_path):
     assert np.array_equal(frames[5].load_depth(), truth[5].load_depth().astype(np.float32))
 
     out = tmp_path / "bag.acesel"
-    trainer.train_map(frames, out, preset("test"), progress=False)
+    trainer.train_map(frames, out, tiny_preset(), progress=False)
     loc = Localizer(out, device="cpu")
     errs = []
     for fr in read_ace_folder(scene, split="test"):

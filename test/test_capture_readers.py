@@ -29,6 +29,7 @@ from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.data.inputs import frames_from_path
 from acesel_ros.data.llff import read_llff
 from acesel_ros.data.nerf_transforms import read_nerf_transforms
+from tiny_config import TINY_FLAGS
 
 GL = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL <-> OpenCV camera axes (its own inverse)
 NERF_LOG = "acesel_ros.data.nerf_transforms"
@@ -511,7 +512,7 @@ def test_real_fern_llff():
 
 
 # A tiny mapping budget: ACE's random sampler (no attention warm-up), a 128-wide head, 200 iterations.
-TINY_MAP = ["--preset", "test", "--sampling", "random", "--set", "buffer_size=16000",
+TINY_MAP = [*TINY_FLAGS, "--sampling", "random", "--set", "buffer_size=16000",
             "--set", "max_iterations=200", "--set", "batch_size=1024", "--set", "head_width=128"]
 
 

@@ -13,6 +13,7 @@ import pytest
 from acesel_ros.core.geometry import pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.data.synthetic import generate_scene
+from tiny_config import TINY_FLAGS
 
 COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")
 
@@ -26,7 +27,7 @@ def cli(name, *args):
 def mapped(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e")
     scene = generate_scene(root / "scene", seed=11, n_train=60, n_test=12, height=240)
-    r = cli("map", scene, "--output", root / "scene.acesel", "--preset", "test", "--quiet")
+    r = cli("map", scene, "--output", root / "scene.acesel", *TINY_FLAGS, "--quiet")
     assert r.returncode == 0, r.stderr
     return root, scene, r
 
@@ -99,7 +100,7 @@ def test_map_set_overrides_the_preset(tmp_path):
 
     scene = generate_scene(tmp_path / "s", seed=4, n_train=6, n_test=1, height=120)
     out = tmp_path / "m.acesel"
-    r = cli("map", scene, "--output", out, "--preset", "test", "--quiet", "--no-depth",
+    r = cli("map", scene, "--output", out, *TINY_FLAGS, "--quiet", "--no-depth",
             "--set", "buffer_size=6000", "--set", "max_iterations=7", "--set", "head_width=64")
     assert r.returncode == 0, r.stderr
     assert "7 head iterations" in r.stdout
@@ -108,6 +109,6 @@ def test_map_set_overrides_the_preset(tmp_path):
     assert meta["config"]["use_depth"] is False and meta["summary"]["heads"][0]["iterations"] == 7
     bad = tmp_path / "bad.acesel"
     for item in ("colour=red", "use_depth=true", "head_width"):
-        r = cli("map", scene, "--output", bad, "--preset", "test", "--set", item)
+        r = cli("map", scene, "--output", bad, *TINY_FLAGS, "--set", item)
         assert r.returncode == 2 and f"--set '{item}'" in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and not bad.exists()

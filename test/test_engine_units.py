@@ -7,15 +7,16 @@ import pytest
 import torch
 
 from acesel_ros.core.attention import SpatialAttention
-from acesel_ros.core.buffer import augment, jitter
-from acesel_ros.core.config import LossConfig, SamplingConfig, preset
+from acesel_ros.core.buffer import augment
+from acesel_ros.core.config import LossConfig, MappingConfig, SamplingConfig, preset
 from acesel_ros.core.encoder import AceEncoder, FastEncoder, feature_centres, load_encoder, save_encoder
-from acesel_ros.core.errors import InputError
+from acesel_ros.core.errors import ConfigError, InputError
 from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.loss import per_prediction_loss, reprojection_loss, tau
 from acesel_ros.core.sampling import (attention_edge_cells, candidate_cells, edge_cells,
                                       mixed_sample, sample_cells, top_fraction)
 from acesel_ros.core.trainer import kmeans
+from tiny_config import tiny_preset
 
 
 def _cam(K, w2c, n):
@@ -149,7 +150,7 @@ def test_mixed_sample_adds_the_random_share_from_outside_the_mask():
 def test_augment_affine_maps_pixels_back_exactly():
     rng = np.random.default_rng(1)
     img = (np.random.default_rng(2).random((60, 80)) * 255).astype(np.uint8)
-    cfg = preset("test")
+    cfg = tiny_preset()
     warped, A, valid = augment(img, cfg, rng)
     # a pixel of the warped image, mapped back, lands where the same grey value came from
     Ainv = cv2.invertAffineTransform(A)
@@ -158,45 +159,6 @@ def test_augment_affine_maps_pixels_back_exactly():
         ox, oy = Ainv @ [x, y, 1.0]
         ref = cv2.getRectSubPix(img.astype(np.float32), (1, 1), (float(ox), float(oy)))[0, 0]
         assert abs(float(warped[y, x]) - ref) < 2.0
-
-
-def test_jitter_is_ace_brightness_then_contrast():
-    cfg = preset("test")
-    img = np.where(np.arange(40)[None, :] < 20, 50, 150).astype(np.uint8).repeat(10, 0)
-    valid = np.ones_like(img, bool)
-    valid[0] = False  # outside the warped image: stays black, not counted in the mean
-    rng = np.random.default_rng(3)
-    assert jitter(img, valid, cfg, rng) is img  # off by default: the image, and no draws
-    assert rng.random() == np.random.default_rng(3).random()
-    cfg.aug_brightness, cfg.aug_contrast = 0.2, 0.5
-    out = jitter(img, valid, cfg, np.random.default_rng(4))
-    ref = np.random.default_rng(4)
-    b, c = ref.uniform(0.8, 1.2), ref.uniform(0.5, 1.5)
-    lo, hi = 50 * b, 150 * b  # brightness scales; contrast then pulls about their mean
-    mean = (lo + hi) / 2
-    assert out[5, 0] == int((lo - mean) * c + mean + 0.5)
-    assert out[5, 39] == int((hi - mean) * c + mean + 0.5)
-    assert out[5, 39] != 150 and not out[0].any()
-
-
-def test_shading_and_gamma_jitter_replay_their_draws():
-    cfg = preset("test")
-    img = np.full((30, 40), 100, np.uint8)
-    valid = np.ones_like(img, bool)
-    cfg.aug_shading = 0.5
-    out = jitter(img, valid, cfg, np.random.default_rng(5)).astype(int)
-    grid = np.random.default_rng(5).uniform(-0.5, 0.5, (3, 4))
-    # the image corners sit on the grid corners; the field is smooth in between
-    for (r, c), (gr, gc) in {(0, 0): (0, 0), (0, 39): (0, 3), (29, 0): (2, 0), (29, 39): (2, 3)}.items():
-        assert out[r, c] == int(min(255.0, 100 * np.exp(grid[gr, gc])) + 0.5)
-    spread = out.max() - out.min()  # no jumps at grid-cell borders, as nearest-cell gains would give
-    assert spread > 30 and np.abs(np.diff(out, axis=1)).max() < spread / 4
-    cfg.aug_shading, cfg.aug_gamma = 0.0, 0.4
-    ramp = np.tile(np.arange(0, 250, 25, dtype=np.uint8), (4, 1))
-    out = jitter(ramp, np.ones_like(ramp, bool), cfg, np.random.default_rng(6))
-    g = np.random.default_rng(6).uniform(0.6, 1.4)
-    np.testing.assert_array_equal(out, (255.0 * (ramp / 255.0) ** g + 0.5).astype(np.uint8))
-    assert out[0, 0] == 0 and g != 1.0
 
 
 def test_head_is_homogeneous_and_centred():
@@ -251,6 +213,27 @@ def test_presets_and_bad_config():
         preset("cpu", sampling={"strategy": "best"})
 
 
+def test_config_errors_name_the_field_and_the_cli_names_its_flag():
+    """The library names the config field; acesel-map names its own flag for the fields that
+    have one, and `--set FIELD` for the others."""
+    from acesel_ros.cli.common import mapping_config
+    from acesel_ros.cli.map import FLAGS
+
+    with pytest.raises(ConfigError) as err:
+        preset("cpu", heads=0)
+    assert err.value.field == "heads" and str(err.value) == "heads: must be at least 1, got 0"
+    assert "--" not in str(err.value)
+    with pytest.raises(InputError, match=r"^--heads: must be at least 1, got 0$"):
+        mapping_config("cpu", {"heads": 0}, FLAGS)
+    with pytest.raises(InputError, match=r"^--minutes: must be at least 0"):
+        mapping_config("cpu", {"minutes": -1.0}, FLAGS)
+    with pytest.raises(InputError, match=r"^--set fill_share: must lie in \(0, 1\)"):
+        mapping_config("cpu", {"fill_share": 2.0}, FLAGS)
+    with pytest.raises(InputError, match=r"^--set sampling.random_share: "):
+        mapping_config("cpu", {"sampling": {"random_share": 1.0}}, FLAGS)
+    assert "test" not in __import__("acesel_ros.core.config", fromlist=["PRESETS"]).PRESETS
+
+
 def test_head_iterations_are_capped_by_epochs_of_the_buffer():
     """max_iterations is a cap; `epochs` passes over the actual buffer is the other one. A
     400 k buffer at 20 epochs of 5120 allows 1562 iterations, so `--set max_iterations=2700` on
@@ -283,7 +266,7 @@ def test_ensemble_of_two_heads_end_to_end(tmp_path):
     from acesel_ros.data.synthetic import generate_scene
 
     scene = generate_scene(tmp_path / "s", seed=5, n_train=24, n_test=2, height=120)
-    cfg = preset("test", heads=2, image_height=120, buffer_size=8000, max_iterations=40,
+    cfg = tiny_preset(heads=2, image_height=120, buffer_size=8000, max_iterations=40,
                  attention_iterations=5)
     summary = train_map(read_ace_folder(scene, "train"), tmp_path / "m.acesel", cfg, progress=False)
     assert len(summary["heads"]) == 2 and sum(h["frames"] for h in summary["heads"]) == 24
@@ -311,25 +294,28 @@ def test_overlay_frames_span_plain_to_textured():
             x, y = rng.integers(0, 118), rng.integers(0, 86)
             g[y:y + 8, x:x + 8] = 220
         frames.append(SimpleNamespace(grey=g, idx=i))
-    picks = overlay_frames(frames, preset("test"))
+    picks = overlay_frames(frames, tiny_preset())
     ids = [f.idx for f in picks]
     assert len(ids) == 3 and ids == sorted(ids) and len(set(ids)) == 3
     assert ids[0] < 14 and ids[2] > 30  # a plain view and a textured one, not three alike
 
 
-def test_attention_target_scores_unknown_depth_cells():
+def test_attention_target_is_the_loss_over_its_mean():
     from acesel_ros.core.trainer import attention_target
 
-    loss = torch.tensor([1.0, 2.0, 3.0, 0.5])  # the last cell has no coordinate (sky): no 3-D term
-    known = torch.tensor([True, True, True, False])
-    as_loss = attention_target(loss, known, True, "loss")
-    assert torch.allclose(as_loss, loss / loss.mean())
-    worst = attention_target(loss, known, True, "max")
-    expect = torch.tensor([1.0, 2.0, 3.0, 3.0])
-    assert torch.allclose(worst, expect / expect.mean())
-    assert worst.argmax() in (2, 3) and worst[3] == worst[2]  # the sky cell is now as bad as the worst
-    # no depth in the image (RGB-only), or every coordinate known: nothing to change
-    assert torch.allclose(attention_target(loss, torch.zeros(4, dtype=torch.bool), False, "max"), as_loss)
-    assert torch.allclose(attention_target(loss, torch.ones(4, dtype=torch.bool), True, "max"), as_loss)
-    with pytest.raises(InputError, match="attention_unknown_depth"):
-        preset("cpu", attention_unknown_depth="never")
+    loss = torch.tensor([1.0, 2.0, 3.0, 0.5])
+    assert torch.allclose(attention_target(loss), loss / 1.625)
+    assert torch.allclose(attention_target(torch.zeros(3)), torch.zeros(3))  # no division by 0
+
+
+def test_rejected_options_are_gone():
+    """Photometric jitter of the mapping images and scoring unknown-depth cells as the worst
+    were measured and did not help; their fields are removed, and an old name is refused."""
+    names = set(MappingConfig.__dataclass_fields__)
+    assert not {"aug_brightness", "aug_contrast", "aug_shading", "aug_gamma",
+                "attention_unknown_depth"} & names
+    with pytest.raises(ConfigError, match="aug_brightness: unknown configuration field"):
+        preset("cpu", aug_brightness=0.3)
+    with pytest.raises(ConfigError, match="sampling.sigmaa: unknown"):
+        preset("cpu", sampling={"sigmaa": 0.2})
+

@@ -13,6 +13,7 @@ from acesel_ros.core.errors import InputError
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.trainer import HeadData, budget_iterations, iteration_seconds, train_head
 from acesel_ros.core.whitening import fit_whitening, fold_into_linear
+from tiny_config import TINY_FLAGS, tiny_preset
 
 
 def correlated(n: int, c: int, seed: int = 0) -> torch.Tensor:
@@ -48,7 +49,7 @@ def test_whitening_rejects_bad_dims():
     with pytest.raises(InputError, match="whiten_dims"):
         fit_whitening(correlated(100, 8), 9, np.random.default_rng(0))
     with pytest.raises(InputError, match="whiten_dims"):
-        preset("test", whiten_dims=-1)
+        tiny_preset(whiten_dims=-1)
 
 
 def toy_buffer(n: int = 4000, frames: int = 4):
@@ -72,7 +73,7 @@ def test_trained_head_takes_raw_features_and_fits(whiten, bound):
     """On features mixed by a random matrix, 300 iterations fit the points; whitened features
     fit them several times better (raw: ~0.2 m, whitened: ~0.025 m median error)."""
     buf, posed = toy_buffer()
-    cfg = preset("test", head_width=64, batch_size=512, whiten_dims=whiten)
+    cfg = tiny_preset(head_width=64, batch_size=512, whiten_dims=whiten)
     head, curve = train_head(buf, posed, np.array([0.0, 0.0, 3.0]), cfg, torch.device("cpu"),
                              np.random.default_rng(0), progress=False, iterations=300)
     assert head.inp.in_features == 32  # whitening folded back: a map of the usual layout
@@ -83,22 +84,22 @@ def test_trained_head_takes_raw_features_and_fits(whiten, bound):
 
 
 def test_budget_iterations_fit_the_time_and_stop_at_the_epoch_cap():
-    cfg = preset("test", epochs=10.0, batch_size=1000)
+    cfg = tiny_preset(epochs=10.0, batch_size=1000)
     assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
     assert budget_iterations(60.0, 0.001, 50_000, cfg) == 500  # 10 epochs of 50 batches
     assert budget_iterations(0.0, 0.2, 1_000_000, cfg) == 1
-    cfg = preset("test", epochs=10.0, batch_size=1000, max_iterations=7)  # ignored under a budget
+    cfg = tiny_preset(epochs=10.0, batch_size=1000, max_iterations=7)  # ignored under a budget
     assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
     with pytest.raises(InputError, match="minutes"):
-        preset("test", minutes=-1)
+        tiny_preset(minutes=-1)
     with pytest.raises(InputError, match="fill_share"):
-        preset("test", fill_share=1.0)
+        tiny_preset(fill_share=1.0)
 
 
 def test_iteration_seconds_is_the_cost_of_a_real_iteration():
     buf, posed = toy_buffer()
-    small = preset("test", head_width=32, batch_size=256)
-    big = preset("test", head_width=256, batch_size=4000)
+    small = tiny_preset(head_width=32, batch_size=256)
+    big = tiny_preset(head_width=256, batch_size=4000)
     cpu = torch.device("cpu")
     t_small = iteration_seconds(HeadData.build(buf, posed, small, cpu, np.random.default_rng(0)), np.zeros(3), small)
     data = HeadData.build(buf, posed, big, cpu, np.random.default_rng(0))
@@ -114,14 +115,14 @@ def test_train_head_sizes_its_iterations_to_the_seconds_given(monkeypatch):
     from acesel_ros.core import trainer
 
     buf, posed = toy_buffer()
-    cfg = preset("test", head_width=64, batch_size=512, epochs=1e6, whiten_dims=16)
+    cfg = tiny_preset(head_width=64, batch_size=512, epochs=1e6, whiten_dims=16)
     monkeypatch.setattr(trainer, "iteration_seconds", lambda data, centre, cfg: 1.0)  # 1 s each
     head, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
                              progress=False, seconds=40.0)
     assert 30 <= curve[-1][0] + 1 <= 40  # 40 s minus the preparation, at 1 s per iteration
     assert head.inp.in_features == 32
     monkeypatch.undo()
-    cfg = preset("test", head_width=64, batch_size=512, epochs=2.0)  # 2 epochs of 7 batches cap it
+    cfg = tiny_preset(head_width=64, batch_size=512, epochs=2.0)  # 2 epochs of 7 batches cap it
     _, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
                           progress=False, seconds=30.0)
     assert curve[-1][0] + 1 == 15
@@ -135,7 +136,7 @@ def test_fill_buffer_stops_when_told_but_after_one_full_pass():
     rng = np.random.default_rng(0)
     frames = [PreparedFrame(f"f{i}", rng.integers(0, 255, (48, 64), dtype=np.uint8), K, np.eye(4), None)
               for i in range(5)]
-    cfg = preset("test", buffer_size=10_000, samples_per_image=4, sampling={"strategy": "random"})
+    cfg = tiny_preset(buffer_size=10_000, samples_per_image=4, sampling={"strategy": "random"})
     enc = FastEncoder().eval()
     full = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False)
     late = fill_buffer(frames, enc, None, cfg, torch.device("cpu"), np.random.default_rng(1), progress=False,
@@ -157,7 +158,7 @@ def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
 
     scene = generate_scene(tmp_path / "s", seed=4, n_train=8, n_test=1, height=120)
     out = tmp_path / "m.acesel"
-    rc = map_main([str(scene), "--output", str(out), "--preset", "test", "--minutes", "0.4", "--quiet",
+    rc = map_main([str(scene), "--output", str(out), *TINY_FLAGS, "--minutes", "0.4", "--quiet",
                    "--sampling", "random", "--set", "buffer_size=400000", "--set", "whiten_dims=32"])
     assert rc == 0
     meta = check_map(out).metadata
@@ -173,7 +174,7 @@ def test_fill_stops_at_its_share_of_the_time_or_when_the_head_would_lack_epochs(
     from acesel_ros.core.trainer import fill_stop
 
     now = [100.0]
-    cfg = preset("test", fill_share=0.4, min_epochs=10.0)
+    cfg = tiny_preset(fill_share=0.4, min_epochs=10.0)
     stop = fill_stop(deadline=200.0, head_rate=1000.0, cfg=cfg, clock=lambda: now[0])
     now[0] = 120.0  # 80 s left: the head can pass over 8000 features 10 times
     assert not stop(7999) and stop(8001)

@@ -23,6 +23,7 @@ from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.geometry import pose_error  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
 from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from tiny_config import tiny_preset
 
 # a random encoder does not localize (metres off), so this needs the shipped one
 needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
@@ -41,7 +42,7 @@ def scene_map(tmp_path_factory):
     shutil.copyfile(DEFAULT_WEIGHTS, encoder)
     scene = generate_scene(tmp / "scene", seed=3, n_train=40, n_test=8, height=120)
     out = tmp / "scene.acesel"
-    trainer.train_map(read_ace_folder(scene, "train"), out, preset("test"), progress=False,
+    trainer.train_map(read_ace_folder(scene, "train"), out, tiny_preset(), progress=False,
                       encoder_path=encoder)
     return out, encoder, read_ace_folder(scene, "test")
 

@@ -27,6 +27,7 @@ from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.mapcheck import MAP_FORMAT, check_map
 from acesel_ros.core.mapfile import (DTYPE_BYTES, FORMAT_VERSION, METADATA_KEY, save_map,
                                      save_tensors)
+from tiny_config import tiny_preset
 
 WIDTH, BLOCKS, HEIGHT = 32, 1, 64
 CENTRES = [[1.0, 2.0, 3.0], [-4.0, 0.5, 2.0]]
@@ -336,7 +337,7 @@ def test_a_map_the_trainer_writes_loads(tmp_path, scene):
     from acesel_ros.core.trainer import train_map
     from acesel_ros.data.ace_layout import read_ace_folder
 
-    cfg = preset("test", image_height=HEIGHT, head_width=WIDTH, buffer_size=2000,
+    cfg = tiny_preset(image_height=HEIGHT, head_width=WIDTH, buffer_size=2000,
                  max_iterations=2, attention_iterations=2, batch_size=256, device="cpu")
     path = tmp_path / "trained.acesel"
     train_map(read_ace_folder(scene, "train"), path, cfg, progress=False)

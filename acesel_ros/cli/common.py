@@ -7,7 +7,7 @@ import os
 import sys
 
 
-from ..core.errors import InputError
+from ..core.errors import ConfigError, InputError
 
 
 def run_main(prog: str, fn, argv=None) -> int:
@@ -75,3 +75,16 @@ def merge_settings(base: dict, extra: dict) -> dict:
         else:
             out[key] = value
     return out
+
+
+def mapping_config(name: str, overrides: dict, flags: dict[str, str]):
+    """`core.config.preset(name, **overrides)`, with a refused value's field named by the
+    command's own flag: `flags` maps config fields to flags (e.g. {"heads": "--heads"});
+    any other field came from `--set FIELD=...`."""
+    from ..core.config import preset
+
+    try:
+        return preset(name, **overrides)
+    except ConfigError as exc:
+        flag = flags.get(exc.field, f"--set {exc.field}")
+        raise InputError(f"{flag}: {exc.reason}") from None

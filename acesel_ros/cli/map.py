@@ -6,9 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.config import DEFAULT_MAP_PRESET, PRESETS, STRATEGIES, preset
+from ..core.config import DEFAULT_PRESET, PRESETS, STRATEGIES
 from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
-from .common import add_common, merge_settings, run_main, settings
+from .common import add_common, mapping_config, merge_settings, run_main, settings
+
+# config fields that have a flag of their own (named in errors instead of --set FIELD)
+FLAGS = {"preset": "--preset", "sampling.strategy": "--sampling", "heads": "--heads",
+         "seed": "--seed", "minutes": "--minutes", "device": "--device"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,14 +21,14 @@ def build_parser() -> argparse.ArgumentParser:
                                   "(transforms.json or poses_bounds.npy), or bag")
     p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
-    p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_MAP_PRESET,
-                   help=f"mapping budget (default {DEFAULT_MAP_PRESET}; budget: within --minutes "
+    p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_PRESET,
+                   help=f"mapping budget (default {DEFAULT_PRESET}; budget: within --minutes "
                         "(5.5 by default) sized to this machine, 2-2.4x faster, less accurate within 5 cm; cpu_long: its "
                         "256-wide head, about 1.45x faster; cpu: about 3.5x faster, less accurate; "
                         "paper: ACE's, for a GPU)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
-                        "--set max_iterations=8100 --set epochs=60 (docs/encoder.md); nested fields as "
+                        "--set max_iterations=8100 --set epochs=60; nested fields as "
                         "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2")
     p.add_argument("--minutes", type=float, default=None, metavar="N",
                    help="wall-clock budget of the whole run: the buffer and the head iterations are "
@@ -48,7 +52,7 @@ def _main(argv) -> int:
                 sampling={"strategy": args.sampling})
     if args.minutes is not None:
         base["minutes"] = args.minutes
-    cfg = preset(args.preset, **merge_settings(base, settings(args)))
+    cfg = mapping_config(args.preset, merge_settings(base, settings(args)), FLAGS)
     if is_bag(args.input):
         from ..data.rosbag import format_summary, read_bag_frames
 

@@ -37,8 +37,7 @@ class Buffer:
 
 
 def augment(grey: np.ndarray, cfg: MappingConfig, rng: np.random.Generator):
-    """Random scale + rotation, then photometric jitter: (warped image, 2x3 affine
-    original->warped, valid pixel mask)."""
+    """Random scale + rotation: (warped image, 2x3 affine original->warped, valid pixel mask)."""
     h, w = grey.shape
     s = float(np.exp(rng.uniform(np.log(cfg.aug_scale[0]), np.log(cfg.aug_scale[1]))))
     ang = float(rng.uniform(-cfg.aug_rotation_deg, cfg.aug_rotation_deg))
@@ -48,36 +47,7 @@ def augment(grey: np.ndarray, cfg: MappingConfig, rng: np.random.Generator):
     A = (Rm @ S)[:2]
     img = cv2.warpAffine(grey, A, (w2, h2), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     valid = cv2.warpAffine(np.full((h, w), 255, np.uint8), A, (w2, h2), flags=cv2.INTER_NEAREST) > 0
-    return jitter(img, valid, cfg, rng), A, valid
-
-
-SHADING_GRID = (3, 4)  # rows x columns of the smooth log-gain field of `aug_shading`
-
-
-def jitter(img: np.ndarray, valid: np.ndarray, cfg: MappingConfig, rng: np.random.Generator) -> np.ndarray:
-    """Photometric jitter of a mapping image; draws nothing when all of it is off.
-
-    In this order: a smooth gain field (`aug_shading`: log-gains drawn uniformly in [-x, x] on a
-    3 x 4 grid, bilinearly interpolated over the image, a crude model of light from elsewhere),
-    a gamma in [1 - x, 1 + x] (`aug_gamma`), then brightness and contrast (contrast about the
-    mean of the valid pixels), like torchvision's ColorJitter that ACE uses."""
-    shade, gam = cfg.aug_shading, cfg.aug_gamma
-    if cfg.aug_brightness <= 0 and cfg.aug_contrast <= 0 and shade <= 0 and gam <= 0:
-        return img
-    x = img.astype(np.float32)
-    if shade > 0:
-        grid = rng.uniform(-shade, shade, SHADING_GRID).astype(np.float32)
-        field = cv2.resize(grid, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_LINEAR)
-        x = np.clip(x * np.exp(field), 0, 255)
-    if gam > 0:
-        x = 255.0 * (x / 255.0) ** rng.uniform(1 - gam, 1 + gam)
-    if cfg.aug_brightness > 0 or cfg.aug_contrast > 0:
-        b = rng.uniform(1 - cfg.aug_brightness, 1 + cfg.aug_brightness)
-        c = rng.uniform(1 - cfg.aug_contrast, 1 + cfg.aug_contrast)
-        x = np.clip(x * b, 0, 255)
-        mean = float(x[valid].mean()) if valid.any() else 0.0
-        x = np.clip((x - mean) * c + mean, 0, 255)
-    return np.where(valid, x + 0.5, 0).astype(np.uint8)
+    return img, A, valid
 
 
 @torch.no_grad()

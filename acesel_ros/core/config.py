@@ -1,25 +1,29 @@
 """Mapping configuration as small dataclasses, and the presets, all in one place.
 
-`paper` is ACE's published setting (SPEC §6). `cpu` is sized by measurement to map a ~150-image
-scene in about 5 minutes on 2 CPU cores (docs/benchmarks.md); the benchmarks and the demo use it.
-`cpu_long` trains the same head on 3x the buffer for 3x the iterations: about 2.5x the mapping
-time, and clearly better maps (docs/encoder.md, "mapping budget"). `cpu_wide`, the default of
-`acesel-map`, is `cpu_long` with the paper's 512-wide head: about 1.45x `cpu_long`'s mapping time,
-a 3.2 MB map, and better maps where the scene is textured and the queries see other lighting or
-occluders (docs/benchmarks.md, "Encoder and mapping budget").
-`budget` maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 % of
-the time left after the attention warm-up fills the buffer, the rest trains a 256-wide head on
-whitened features with batch 2048, its iteration count sized from the speed measured on the
-machine (docs/method.md, "Head training under a time budget"). On 80-frame rooms it maps in
-42-49 % of `cpu_wide`'s time, level within 10 cm / 5° and behind within 5 cm / 5°
-(docs/benchmarks.md, "Map quality per minute").
-`test` is a tiny setting for the test suite only.
+Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
+- `cpu_wide` (DEFAULT_PRESET, what `acesel-map` uses): the best map from a fixed schedule on a
+  CPU: a 1.2 M-feature buffer and 2700 iterations of the paper's 512-wide head (a 3.2 MB map).
+- `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
+  of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
+  head on whitened features with batch 2048, its iteration count sized from the speed measured
+  on the machine (docs/method.md, "Head training under a time budget"). On 80-frame rooms it
+  maps in 42-49 % of `cpu_wide`'s time, level within 10 cm / 5° and behind within 5 cm / 5°.
+- `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
+- `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
+  of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
+- `paper`: ACE's published setting (8 M buffer, 16 epochs of batch 5120), for a GPU.
+
+Two limits size the head's schedule, with different roles: `max_iterations` is the schedule
+itself (the CPU presets train a fixed count), and `epochs` caps the passes over the buffer
+actually filled, so a small scene's buffer is not trained on for ever; with `max_iterations` 0
+the schedule is `epochs` passes (the paper's and the budget's way).
+Values are checked here; a bad one raises `ConfigError` naming its field.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
-from .errors import InputError
+from .errors import ConfigError
 
 STRATEGIES = ("random", "attention", "edge", "attention_edge")
 
@@ -59,13 +63,6 @@ class MappingConfig:
     lr_max: float = 5e-3
     aug_scale: tuple[float, float] = (2 / 3, 3 / 2)
     aug_rotation_deg: float = 15.0
-    # photometric jitter of mapping images, as ACE's: brightness and contrast factors drawn
-    # from [1 - x, 1 + x] (0 = off)
-    aug_brightness: float = 0.0
-    aug_contrast: float = 0.0
-    # a smooth random gain field, log-gains in [-x, x] (0 = off), and a gamma in [1 - x, 1 + x]
-    aug_shading: float = 0.0
-    aug_gamma: float = 0.0
     head_width: int = 512
     head_blocks: int = 1
     # train the head on PCA-whitened features projected to this many dimensions, folded back
@@ -75,9 +72,6 @@ class MappingConfig:
     attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
     attention_images: int = 2  # whole feature maps per warm-up step
     attention_entropy: float = 0.05
-    # cells whose coordinate is unknown (no depth: sky, holes) in an image that has depth: "loss"
-    # scores them by their loss like any cell; "max" scores them as the image's worst cell
-    attention_unknown_depth: str = "loss"
     # wall-clock budget of the whole mapping run (0 = none: the buffer and iterations above).
     # With one, the buffer fills for `fill_share` of the time left after the attention warm-up
     # (at most `buffer_size`), and the head trains for what then remains, its iteration count
@@ -108,44 +102,44 @@ PRESETS = {
     "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
                "epochs": 50.0, "batch_size": 2048,
                "whiten_dims": 128},
-    "test": dict(image_height=240, buffer_size=120_000, samples_per_image=1024, batch_size=2048,
-                 epochs=100.0, max_iterations=1500, head_width=256, attention_iterations=30,
-                 attention_images=2),
 }
 
 
-DEFAULT_MAP_PRESET = "cpu_wide"  # what `acesel-map` uses without --preset
+DEFAULT_PRESET = "cpu_wide"  # acesel-map without --preset: the best fixed-schedule map
+QUICK_PRESET = "cpu"  # the demo and the quick benchmark comparisons
 
 
-def preset(name: str = "cpu", **overrides) -> MappingConfig:
-    """A preset with overrides; `sampling=`/`loss=` take dicts or dataclasses."""
+def preset(name: str, **overrides) -> MappingConfig:
+    """The preset `name` with overrides; `sampling=`/`loss=` take dicts or dataclasses.
+    Raises ConfigError naming the field of any unknown or out-of-range value."""
     if name not in PRESETS:
-        raise InputError(f"--preset: unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+        raise ConfigError("preset", f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
     values = {**PRESETS[name], **overrides}
     cfg = MappingConfig()
     known = {f.name for f in fields(MappingConfig)}
     for key in values:
         if key not in known:
-            raise InputError(f"config: unknown field {key!r}")
+            raise ConfigError(key, "unknown configuration field")
     for sub, cls in (("sampling", SamplingConfig), ("loss", LossConfig)):
         if isinstance(values.get(sub), dict):
+            unknown = set(values[sub]) - {f.name for f in fields(cls)}
+            if unknown:
+                raise ConfigError(f"{sub}.{sorted(unknown)[0]}", "unknown configuration field")
             values[sub] = replace(getattr(cfg, sub), **values[sub])
     cfg = replace(cfg, **values)
     if cfg.sampling.strategy not in STRATEGIES:
-        raise InputError(f"--sampling: unknown strategy {cfg.sampling.strategy!r} "
-                         f"(choose from {', '.join(STRATEGIES)})")
+        raise ConfigError("sampling.strategy", f"unknown strategy {cfg.sampling.strategy!r} "
+                          f"(choose from {', '.join(STRATEGIES)})")
     if not 0.0 <= cfg.sampling.random_share < 1.0:
-        raise InputError(f"sampling.random_share: must lie in [0, 1), got {cfg.sampling.random_share}")
-    if cfg.attention_unknown_depth not in ("loss", "max"):
-        raise InputError(f"attention_unknown_depth: 'loss' or 'max', got {cfg.attention_unknown_depth!r}")
+        raise ConfigError("sampling.random_share", f"must lie in [0, 1), got {cfg.sampling.random_share}")
     if cfg.minutes < 0:
-        raise InputError(f"minutes: must be at least 0 (0 = no time budget), got {cfg.minutes}")
+        raise ConfigError("minutes", f"must be at least 0 (0 = no time budget), got {cfg.minutes}")
     if not 0.0 < cfg.fill_share < 1.0:
-        raise InputError(f"fill_share: must lie in (0, 1), got {cfg.fill_share}")
+        raise ConfigError("fill_share", f"must lie in (0, 1), got {cfg.fill_share}")
     if cfg.min_epochs <= 0:
-        raise InputError(f"min_epochs: must be above 0, got {cfg.min_epochs}")
+        raise ConfigError("min_epochs", f"must be above 0, got {cfg.min_epochs}")
     if cfg.whiten_dims < 0:
-        raise InputError(f"whiten_dims: must be at least 0 (0 = off), got {cfg.whiten_dims}")
+        raise ConfigError("whiten_dims", f"must be at least 0 (0 = off), got {cfg.whiten_dims}")
     if cfg.heads < 1:
-        raise InputError(f"--heads: must be at least 1, got {cfg.heads}")
+        raise ConfigError("heads", f"must be at least 1, got {cfg.heads}")
     return cfg

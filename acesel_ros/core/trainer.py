@@ -45,16 +45,13 @@ def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 50
     return centres, labels
 
 
-def attention_target(per_cell: torch.Tensor, known: torch.Tensor, has_depth: bool, unknown: str) -> torch.Tensor:
-    """The per-cell cost the attention minimises, normalised by its mean.
+def attention_target(per_cell: torch.Tensor) -> torch.Tensor:
+    """The per-cell cost the attention minimises: the cell's loss, normalised by its mean.
 
     Where the image has depth, a cell with a known coordinate pays the 3-D loss on top of the
-    reprojection loss, and a cell without one (sky, holes) does not, so by loss alone such cells
-    look easy. `unknown="max"` scores them as the image's worst cell instead."""
-    cost = per_cell
-    if unknown == "max" and has_depth and bool(known.any()) and not bool(known.all()):
-        cost = torch.where(known, per_cell, per_cell.max())
-    return cost / cost.mean().clamp(min=1e-6)
+    reprojection loss and a cell without one (sky, holes) does not, so by loss alone such cells
+    look easy; the edge intersection of `attention_edge` removes them (docs/method.md)."""
+    return per_cell / per_cell.mean().clamp(min=1e-6)
 
 
 def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, device,
@@ -99,7 +96,7 @@ def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, d
             w2c = torch.as_tensor(w2c_of(pf), dtype=torch.float32, device=device).expand(m, 3, 4)
             per_cell = per_prediction_loss(pred, pix, K, w2c, it / max(1, n), cfg.loss, gt, gtv)[0]
             a = (scores[0] / scores[0].sum()).reshape(-1)
-            lnorm = attention_target(per_cell.detach(), gtv, pf.depth is not None, cfg.attention_unknown_depth)
+            lnorm = attention_target(per_cell.detach())
             entropy = -(a * torch.log(a + 1e-12)).sum()
             loss = per_cell.mean() + (a * lnorm).sum() - cfg.attention_entropy * entropy
             loss.backward()
