@@ -128,6 +128,38 @@ def test_train_head_sizes_its_iterations_to_the_seconds_given(monkeypatch):
     assert curve[-1][0] + 1 == 15
 
 
+def test_a_slower_machine_than_planned_still_ends_on_time():
+    """The budgeted schedule follows the clock: planned for 1000 iterations in 10 s, on a
+    machine where each one takes 0.5 s (a fake clock) training ends after about 20, with the
+    learning rate at the end of its one-cycle schedule, as if the plan had been right."""
+    from acesel_ros.core.trainer import _fit, _new_head
+
+    buf, posed = toy_buffer()
+    cfg = tiny_preset(head_width=32, batch_size=256)
+    data = HeadData.build(buf, posed, cfg, torch.device("cpu"), np.random.default_rng(0))
+    ticks = iter(np.arange(0.0, 1e4, 0.5))
+    lrs = []
+    head = _new_head(data, np.zeros(3), cfg)
+    orig_step = torch.optim.AdamW.step
+
+    def spy(self, *a, **k):
+        lrs.append(self.param_groups[0]["lr"])
+        return orig_step(self, *a, **k)
+
+    torch.optim.AdamW.step = spy
+    try:
+        curve = _fit(data, head, cfg, 1000, False, "t", seconds=10.0, clock=lambda: float(next(ticks)))
+    finally:
+        torch.optim.AdamW.step = orig_step
+    trained = curve[-1][0] + 1
+    assert 19 <= trained <= 21 and len(lrs) == trained
+    assert max(lrs) == pytest.approx(cfg.lr_max, rel=0.05)  # the peak was passed on the way
+    assert lrs[-1] < 0.2 * cfg.lr_min  # and the last step is near the schedule's end (lr_max / 10 halfway)
+    # without a clock limit the same call trains every planned iteration
+    curve = _fit(data, _new_head(data, np.zeros(3), cfg), cfg, 25, False, "t")
+    assert curve[-1][0] == 24 and len(curve) == 4
+
+
 def test_fill_buffer_stops_when_told_but_after_one_full_pass():
     from acesel_ros.core.buffer import fill_buffer
     from acesel_ros.core.encoder import FastEncoder

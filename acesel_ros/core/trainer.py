@@ -8,6 +8,7 @@ under the reprojection loss (+ 3-D loss where depth is known); write the map ato
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,9 +150,15 @@ class HeadData:
 
 
 def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, progress: bool,
-         desc: str, stamps: list | None = None) -> list:
+         desc: str, stamps: list | None = None, seconds: float | None = None,
+         clock=time.perf_counter) -> list:
     """The training loop: AdamW, one-cycle schedule over `iters`; the curve of (iter, loss, in10).
-    `stamps`, if given, receives time.perf_counter() after each iteration."""
+
+    With `seconds`, the schedule also advances with the clock: after each iteration it moves
+    to at least the share of `seconds` that has passed, so training ends on time however the
+    machine's speed changes (another process starting, a slower phase) and never runs past
+    `iters`; on a machine as fast as planned both agree. `stamps`, if given, receives
+    time.perf_counter() after each iteration."""
     from tqdm import tqdm
 
     n, device = len(data), data.feats.device
@@ -163,27 +170,39 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
     curve = []
     order = torch.randperm(n, device=device)
     pos = 0
-    bar = tqdm(range(iters), desc=desc, disable=not progress, leave=False)
-    for it in bar:
+    start = clock()
+    bar = tqdm(total=iters, desc=desc, disable=not progress, leave=False, unit="it")
+    it = step = 0  # iterations trained; position in the schedule (step >= it)
+    while step < iters:
         if pos + bs > n:
             order, pos = torch.randperm(n, device=device), 0
         b = order[pos:pos + bs]
         pos += bs
         fi = data.frame[b]
         pred = head(data.feats[b].float())
-        loss, st = reprojection_loss(pred, data.pix[b], data.Ks[fi], data.w2cs[fi], it / iters, cfg.loss,
+        loss, st = reprojection_loss(pred, data.pix[b], data.Ks[fi], data.w2cs[fi], step / iters, cfg.loss,
                                      data.gt[b] if use_gt else None, data.gt_valid[b] if use_gt else None)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        sched.step()
-        if it % 10 == 0 or it == iters - 1:
+        if stamps is not None and data.feats.device.type == "cuda":
+            torch.cuda.synchronize()
+        now = clock()
+        target = step + 1
+        if seconds is not None:
+            target = max(target, math.ceil(iters * (now - start) / max(seconds, 1e-9)))
+        target = min(target, iters)
+        bar.update(target - step)
+        while step < target:
+            sched.step()
+            step += 1
+        if it % 10 == 0 or step == iters:
             curve.append((it, loss.item(), st["inlier10"]))
             bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
+        it += 1
         if stamps is not None:
-            if data.feats.device.type == "cuda":
-                torch.cuda.synchronize()
-            stamps.append(time.perf_counter())
+            stamps.append(now)
+    bar.close()
     return curve
 
 
@@ -228,7 +247,8 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
                    f"{max(0.0, seconds):.0f} s left ({1e3 * per_it:.0f} ms each on this machine)")
     torch.manual_seed(seed)
     head = _new_head(data, centre, cfg)
-    curve = _fit(data, head, cfg, iters, progress, desc)
+    left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
+    curve = _fit(data, head, cfg, iters, progress, desc, seconds=left)
     if data.white is not None:
         head.inp = fold_into_linear(head.inp, data.white, data.channels)
     head.eval().requires_grad_(False)
