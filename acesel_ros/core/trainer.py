@@ -19,7 +19,7 @@ import torch
 from .attention import SpatialAttention
 from .buffer import Buffer, encode, fill_buffer
 from .config import MappingConfig
-from .encoder import feature_centres, load_encoder, resolve_device
+from .encoder import CHANNELS, feature_centres, load_encoder, resolve_device
 from .errors import InputError
 from .frames import Frame
 from .head import RegressionHead
@@ -266,7 +266,7 @@ def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) 
     buffer exists on random features (the cost of an iteration does not depend on them)."""
     n = 4 * cfg.batch_size
     g = torch.Generator().manual_seed(0)
-    dummy = Buffer(feats=torch.rand(n, 512, generator=g).half(), pix=torch.rand(n, 2, generator=g),
+    dummy = Buffer(feats=torch.rand(n, CHANNELS, generator=g).half(), pix=torch.rand(n, 2, generator=g),
                    frame=torch.zeros(n, dtype=torch.int64), gt=torch.zeros(n, 3),
                    gt_valid=torch.zeros(n, dtype=torch.bool))
     data = HeadData.build(dummy, frames[:1], cfg, device, np.random.default_rng(0))
