@@ -1,4 +1,4 @@
-# Defaults for the `localizer` node (SPEC §5).
+# Defaults for the `localizer` node (docs/ros_node.md, "Parameters").
 #   ros2 run acesel_ros localizer --ros-args --params-file config/localizer.yaml -p map_path:=scene.acesel
 # The key below matches a node named `localizer` in the root namespace; for a namespaced node use
 # `/**:` or `/<namespace>/localizer:` (launch/localizer.launch.py reads this file for any namespace).

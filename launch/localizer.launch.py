@@ -1,4 +1,4 @@
-"""Launch the acesel_ros `localizer` node (SPEC §5).
+"""Launch the acesel_ros `localizer` node (docs/ros_node.md).
 
     ros2 launch acesel_ros localizer.launch.py map_path:=/maps/scene.acesel
     ros2 launch acesel_ros localizer.launch.py namespace:=robot1 params_file:=/cfg/loc.yaml \

@@ -1,4 +1,4 @@
-"""Capture readers (SPEC §2, "Capture formats"): NeRF-style transforms.json and LLFF
+"""Capture readers (docs/reference.md, "Captures"): NeRF-style transforms.json and LLFF
 poses_bounds.npy, their detection, and `acesel-export` of any input with --holdout-every.
 
 Conventions are checked with hand-written files (a camera at a known place projects a known point

@@ -4,12 +4,12 @@ frames.
     acesel-align ACESEL.csv MAP.csv [--no-scale] [--output params.yaml]
     acesel-align BOTH.csv [--no-scale] [--output params.yaml]
 
-Two files: POSES.csv-style tables (SPEC §3; only `name`, `tx`, `ty`, `tz` are required, plus
-`qw, qx, qy, qz` for the orientation check and `ok`), one with camera positions in the acesel
-map frame (e.g. `acesel-localize` on images, or the map's own training poses), one with the same
-images' positions in the robot's map frame; rows are matched by `name`. One file: columns
-`acesel_tx, acesel_ty, acesel_tz, map_tx, map_ty, map_tz` (and optionally `acesel_qw ...`,
-`map_qw ...`), one row per image.
+Two files: POSES.csv-style tables (docs/reference.md, "POSES.csv"; only `name`, `tx`, `ty`,
+`tz` are required, plus `qw, qx, qy, qz` for the orientation check and `ok`), one with camera
+positions in the acesel map frame (e.g. `acesel-localize` on images, or the map's own training
+poses), one with the same images' positions in the robot's map frame; rows are matched by `name`.
+One file: columns `acesel_tx, acesel_ty, acesel_tz, map_tx, map_ty, map_tz` (and optionally
+`acesel_qw ...`, `map_qw ...`), one row per image.
 
 Fits X_map = s R X_acesel + t (Umeyama; `--no-scale`: s = 1, for a metric map) to the camera
 positions, prints the residuals (and, with quaternions in both, how far the aligned orientations

@@ -1,4 +1,5 @@
-"""What every command shares: exit codes (SPEC §3), one-line errors,
+"""What every command shares: exit codes (0 success, 2 bad usage or input, 1 anything
+else; docs/reference.md, "Commands"), one-line errors,
 `--set FIELD=VALUE` config overrides."""
 from __future__ import annotations
 

@@ -26,7 +26,8 @@ def localize_frames(localizer, frames, progress: bool = True) -> list[dict]:
 
 
 def poses_csv(rows: list[dict]) -> str:
-    """POSES.csv text exactly as SPEC §3: camera-to-world (q, t); empty pose fields when not ok."""
+    """POSES.csv text (docs/reference.md, "POSES.csv"): camera-to-world (q, t); empty pose fields
+    when not ok."""
     lines = [",".join(COLUMNS)]
     for r in rows:
         if r["ok"]:

@@ -4,8 +4,9 @@ Two architectures share that interface:
 - `FastEncoder`, the project's own, built for the CPU (strided convolutions down to 1/8,
   then depthwise-separable residual blocks, two of them dilated, for a ~110 px receptive
   field at a fraction of ACE's cost). Its weights ship inside the package as safetensors.
-- `AceEncoder`, ACE's published layout (SPEC §6), so users who hold ACE's pretrained file
-  can point the tools at it (`load_encoder("…/ace_encoder_pretrained.pt")`).
+- `AceEncoder`, ACE's published layout (docs/reference.md, "ACE compatibility"), so users
+  who hold ACE's pretrained file can point the tools at it
+  (`load_encoder("…/ace_encoder_pretrained.pt")`).
 
 Encoder identity is the sha256 of its weights (`mapfile.weights_sha256`); every map
 records it, and a map is refused by another encoder.
@@ -71,7 +72,8 @@ class FastEncoder(nn.Module):
 
 
 class AceEncoder(nn.Module):
-    """ACE's encoder layout (SPEC §6), for loading ACE's own pretrained file."""
+    """ACE's encoder layout (docs/reference.md, "ACE compatibility"), for loading ACE's own
+    pretrained file."""
 
     arch = "ace"
 

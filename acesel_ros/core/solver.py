@@ -1,6 +1,6 @@
 """RANSAC PnP over dense 2D-3D correspondences, with LM refinement and a pose covariance.
 
-`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (SPEC §1) of the camera
+`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (OpenCV camera axes) of the camera
 that sees world points `pts3d` at pixels `pts2d`. Steps:
 
 1. drop rows with a non-finite value; fewer than `max(4, min_inliers)` left -> ok=False;

@@ -1,4 +1,4 @@
-"""ROS 2 node `localizer`: images in, camera poses in the map out (SPEC §5).
+"""ROS 2 node `localizer`: images in, camera poses in the map out (docs/ros_node.md).
 
     ros2 run acesel_ros localizer --ros-args -p map_path:=scene.acesel \
         -r image:=/camera/color/image_raw -r camera_info:=/camera/color/camera_info
