@@ -1,7 +1,8 @@
-"""End to end through the commands (docs/reference.md, "Commands"): generate a tiny scene, `acesel-map` it with the
-shipped encoder, `acesel-localize` and `acesel-evaluate` its queries, and check the files,
-exit codes and accuracy. The accuracy bound is one a broken loss, solver or pose convention
-would miss: a wrong convention puts cameras metres away, a broken loss gives no inliers."""
+"""End to end through the commands (docs/reference.md, "Commands"): generate a tiny scene,
+`acesel-map` it with the shipped encoder, `acesel-localize` and `acesel-evaluate` its queries,
+and check the files, exit codes and accuracy. The accuracy bound is one a broken loss, solver
+or pose convention would miss: a wrong convention puts cameras metres away, a broken loss gives
+no inliers."""
 import csv
 import math
 import subprocess

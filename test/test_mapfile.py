@@ -1,4 +1,5 @@
-"""Map file I/O (docs/reference.md, "Map file"): bit-exact round trip, refusal of bad files, atomic saves."""
+"""Map file I/O (docs/reference.md, "Map file"): bit-exact round trip, refusal of bad files,
+atomic saves."""
 from __future__ import annotations
 
 import json

@@ -1,6 +1,7 @@
 """Rigid transforms, quaternions, pinhole cameras and pose errors (numpy only).
 
-Conventions (docs/reference.md, "Conventions"): poses are camera-to-world 4x4, metres, OpenCV camera axes.
+Conventions (docs/reference.md, "Conventions"): poses are camera-to-world 4x4, metres, OpenCV
+camera axes.
 Quaternions are (w, x, y, z), Hamilton convention.
 """
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Map and weights files: safetensors (tensors + a JSON header), never pickle (docs/reference.md, "Map file").
+"""Map and weights files: safetensors (tensors + a JSON header), never pickle
+(docs/reference.md, "Map file").
 
 A map file is a safetensors file whose metadata holds one key, "acesel", a JSON object with at
 least "format_version" (FORMAT_VERSION) and "encoder_sha256" (see `weights_sha256`) besides

@@ -1,7 +1,7 @@
 """RANSAC PnP over dense 2D-3D correspondences, with LM refinement and a pose covariance.
 
-`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (OpenCV camera axes) of the camera
-that sees world points `pts3d` at pixels `pts2d`. Steps:
+`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (OpenCV camera axes) of
+the camera that sees world points `pts3d` at pixels `pts2d`. Steps:
 
 1. drop rows with a non-finite value; fewer than `max(4, min_inliers)` left -> ok=False;
 2. RANSAC with a P3P-type minimal solver on at most `max_points` rows drawn at random.
