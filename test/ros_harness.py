@@ -218,7 +218,7 @@ class Client:
                     self.diagnostics.append(st)
 
     def stamps_ns(self, which=None) -> list[int]:
-        from acesel_ros.ros.conversions import stamp_to_ns
+        from acesel_ros.io.stamp import stamp_to_ns
         with self.lock:
             return [stamp_to_ns(m.header.stamp) for m in (which or self.poses)]
 

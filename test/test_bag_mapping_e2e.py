@@ -14,7 +14,8 @@ from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402
 from acesel_ros.core.geometry import make_pose  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
-from acesel_ros.data.rosbag import BagSource, read_bag_frames  # noqa: E402
+from acesel_ros.data.bag.options import BagSource  # noqa: E402
+from acesel_ros.data.bag.reader import read_bag_frames  # noqa: E402
 from acesel_ros.data.synthetic import generate_scene  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),

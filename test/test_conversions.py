@@ -9,12 +9,12 @@ from builtin_interfaces.msg import Time
 
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.geometry import invert, make_pose, quat_to_rotmat
-from acesel_ros.ros.conversions import (FALLBACK_COVARIANCE, camera_to_base_covariance,
-                                        camera_to_base_pose, covariance_to_list,
-                                        extrinsic_matrix, matrix_to_pose, matrix_to_xyz_quat,
-                                        pose_stamped, pose_to_matrix,
-                                        pose_with_covariance_stamped, stamp_to_ns,
-                                        stamp_to_sec, usable_pose)
+from acesel_ros.core.covariance import FALLBACK_COVARIANCE
+from acesel_ros.core.extrinsic import camera_to_base_covariance, camera_to_base_pose
+from acesel_ros.io.pose import extrinsic_matrix, matrix_to_xyz_quat, pose_to_matrix, usable_pose
+from acesel_ros.io.stamp import stamp_to_ns, stamp_to_sec
+from acesel_ros.ros.conversions import (covariance_to_list, matrix_to_pose, pose_stamped,
+                                        pose_with_covariance_stamped)
 
 S = math.sqrt(0.5)
 

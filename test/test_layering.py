@@ -1,4 +1,4 @@
-"""Layering: core/, data/ and cli/ import without rclpy (only acesel_ros.ros may use it).
+"""Layering: core/, io/, data/ and cli/ import without rclpy (only acesel_ros.ros may use it).
 
 Modules are discovered with pkgutil, so new ones are covered; a module that fails to import
 fails the test (nothing is skipped)."""
@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ["acesel_ros.core", "acesel_ros.data", "acesel_ros.cli"]
+LAYERS = ["acesel_ros.core", "acesel_ros.io", "acesel_ros.data", "acesel_ros.cli"]
 
 # Imports every module under each root in turn; after each import records whether rclpy is loaded.
 CHECKER = r"""
@@ -46,7 +46,7 @@ def _check(roots, extra_path=None):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_engine_data_and_cli_never_import_rclpy():
+def test_engine_io_data_and_cli_never_import_rclpy():
     rows = _check(LAYERS)
     broken = {name: err for name, loaded, err in rows if loaded is None}
     assert not broken, "modules failed to import:\n" + "\n".join(f"{k}: {v}" for k, v in broken.items())
@@ -55,7 +55,8 @@ def test_engine_data_and_cli_never_import_rclpy():
     names = {name for name, _, _ in rows}
     expected = {"acesel_ros.core.errors", "acesel_ros.core.geometry", "acesel_ros.core.frames",
                 "acesel_ros.cli.map", "acesel_ros.cli.localize", "acesel_ros.cli.evaluate",
-                "acesel_ros.cli.pretrain", "acesel_ros.cli.bench", "acesel_ros.cli.export"}
+                "acesel_ros.cli.pretrain", "acesel_ros.cli.bench", "acesel_ros.cli.export",
+                "acesel_ros.io.image", "acesel_ros.io.camera_info", "acesel_ros.data.bag.reader"}
     assert expected <= names, f"discovery missed {sorted(expected - names)}"
     # every .py file under the layers was imported (guards against a discovery that finds nothing)
     on_disk = {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
@@ -76,3 +77,28 @@ def test_checker_detects_a_module_that_imports_rclpy(tmp_path):
         ("fakelayer", False), ("fakelayer.a_clean", False), ("fakelayer.b_ros", True),
         ("fakelayer.c_broken", None)]
     assert "boom" in rows[-1][2]
+
+
+# Each layer, imported alone, loads only itself and the layers below it.
+BELOW = {"acesel_ros.core": {"core"}, "acesel_ros.io": {"core", "io"},
+         "acesel_ros.data": {"core", "io", "data"}, "acesel_ros.cli": {"core", "io", "data", "cli"}}
+LOADED = r"""
+import importlib, json, pkgutil, sys
+root = sys.argv[1]
+pkg = importlib.import_module(root)
+for info in pkgutil.walk_packages(pkg.__path__, root + "."):
+    importlib.import_module(info.name)
+print(json.dumps(sorted({m.split(".")[1] for m in sys.modules
+                         if m.startswith("acesel_ros.") and m.count(".") >= 1})))
+"""
+
+
+def test_layers_only_look_down():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    for root, allowed in BELOW.items():
+        proc = subprocess.run([sys.executable, "-c", LOADED, root], capture_output=True,
+                              text=True, timeout=300, env=env, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        loaded = set(json.loads(proc.stdout.strip().splitlines()[-1]))
+        assert loaded <= allowed, f"{root} imports {sorted(loaded - allowed)} (a layer above it)"

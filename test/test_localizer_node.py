@@ -15,7 +15,8 @@ import pytest
 import yaml
 
 from acesel_ros.core.geometry import invert, make_pose, quat_to_rotmat, rotmat_to_quat
-from acesel_ros.ros.conversions import pose_to_matrix, stamp_to_ns
+from acesel_ros.io.pose import pose_to_matrix
+from acesel_ros.io.stamp import stamp_to_ns
 from acesel_ros.ros.node_config import defaults
 
 from fake_localizer_node import COV_DIAG, FAKE_R

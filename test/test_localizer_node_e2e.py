@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from acesel_ros.ros.conversions import pose_to_matrix, stamp_to_ns
+from acesel_ros.io.pose import pose_to_matrix
+from acesel_ros.io.stamp import stamp_to_ns
 
 from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, image_msg, node_env,
                          stamp, unique_namespace)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from acesel_ros.ros.conversions import stamp_to_ns
+from acesel_ros.io.stamp import stamp_to_ns
 
 from fake_localizer_node import FAKE_MAP_MAGIC
 from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, grey, image_msg,

@@ -16,7 +16,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from acesel_ros.core.geometry import invert, make_pose, quat_to_rotmat
-from acesel_ros.ros.conversions import pose_to_matrix, stamp_to_ns
+from acesel_ros.io.pose import pose_to_matrix
+from acesel_ros.io.stamp import stamp_to_ns
 
 from fake_localizer_node import FAKE_R
 from ros_harness import (Client, camera_info_msg, grey, image_msg, launch_fake_node, stamp,

@@ -9,10 +9,12 @@ import pytest
 
 from acesel_ros.cli import bag_args, export
 from acesel_ros.core.errors import InputError
-from acesel_ros.data import ros_msgs
-from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.core.geometry import make_pose, rotmat_to_quat
-from acesel_ros.data.rosbag import BagSource, is_bag, read_bag_frames
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.data.bag.options import BagSource
+from acesel_ros.data.bag.reader import read_bag_frames
+from acesel_ros.data.bag.source import is_bag
+from acesel_ros.io import camera_image
 from bag_fixtures import OPTICAL_IN_LINK, axis_angle, tiny_scene, write_scene_bag
 
 KINDS = ("sqlite3", "mcap", "ros1")
@@ -36,7 +38,9 @@ def full_bag(request, tmp_path_factory, scene):
 
 
 def read(path, **kw):
+    """read_bag_frames with the messages naming the command-line flags, as acesel-map's do."""
     kw.setdefault("image_topic", IMG)
+    kw.setdefault("labels", bag_args.FLAG_LABELS)
     return read_bag_frames(BagSource(path, **kw), progress=False)
 
 
@@ -145,8 +149,8 @@ def test_distorted_camera_info_undistorts(tmp_path):
 def test_images_are_read_lazily_and_loaders_pickle(tmp_path, scene, monkeypatch):
     path = write_scene_bag(tmp_path / "b", "sqlite3", scene)
     calls = []
-    real = ros_msgs.decode_image
-    monkeypatch.setattr(ros_msgs, "decode_image", lambda *a: calls.append(1) or real(*a))
+    real = camera_image.camera_image
+    monkeypatch.setattr(camera_image, "camera_image", lambda *a: calls.append(1) or real(*a))
     frames, _ = read(path, pose_topic="/robot_pose")
     assert calls == []  # nothing decoded while reading
     assert np.array_equal(frames[4].load_image(), scene.images[4]) and len(calls) == 1
@@ -217,7 +221,7 @@ def test_missing_topic_lists_topics(full_bag):
 
 def test_unsupported_encoding(tmp_path, scene):
     path = write_scene_bag(tmp_path / "b", "mcap", scene, encoding="yuv422")
-    with pytest.raises(InputError, match=r"unsupported image encoding 'yuv422' \(supported: mono8"):
+    with pytest.raises(InputError, match=r"unsupported encoding 'yuv422' \(supported: mono8"):
         read(path, pose_topic="/robot_pose")
 
 
@@ -315,28 +319,3 @@ def test_export_bad_input_is_one_line_exit_2(tmp_path, full_bag, capsys):
     assert rc == 2 and err.startswith("acesel-export: error: ") and "\n" not in err
     assert "/nope" in err and "/camera/image_raw (sensor_msgs/msg/Image)" in err
     assert not out.exists() and list(tmp_path.iterdir()) == []
-
-
-def _msg(**kw):
-    from types import SimpleNamespace
-    return SimpleNamespace(**kw)
-
-
-def test_decode_big_endian_padded_and_compressed_depth():
-    rng = np.random.default_rng(1)
-    mm = rng.integers(1, 60000, (5, 7), dtype=np.uint16)
-    rows = mm.astype(">u2").view(np.uint8).reshape(5, 14)
-    data = np.concatenate([rows, np.full((5, 3), 9, np.uint8)], 1).reshape(-1)[:-3]  # last row unpadded
-    msg = _msg(encoding="16UC1", height=5, width=7, step=17, is_bigendian=1, data=data)
-    assert np.array_equal(ros_msgs.decode_depth(msg, "sensor_msgs/msg/Image", "t"),
-                          mm.astype(np.float32) * 0.001)
-    grey = _msg(encoding="mono16", height=5, width=7, step=17, is_bigendian=1, data=data)
-    assert np.array_equal(ros_msgs.decode_image(grey, "sensor_msgs/msg/Image", "t"),
-                          (mm / 257).astype(np.uint8))
-    png = cv2.imencode(".png", mm)[1].reshape(-1)
-    cd = _msg(format="16UC1; compressedDepth png", data=np.concatenate([np.zeros(12, np.uint8), png]))
-    assert np.array_equal(ros_msgs.decode_depth(cd, "sensor_msgs/msg/CompressedImage", "t"),
-                          mm.astype(np.float32) * 0.001)
-    with pytest.raises(InputError, match="does not fit 7x5 16UC1 with step 17"):
-        ros_msgs.decode_depth(_msg(encoding="16UC1", height=5, width=7, step=17, is_bigendian=0,
-                                   data=data[:50]), "sensor_msgs/msg/Image", "t")

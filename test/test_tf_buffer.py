@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from acesel_ros.core.geometry import invert, make_pose, rotmat_to_quat
-from acesel_ros.data.tf_buffer import PoseTrack, TFBuffer, TFError
+from acesel_ros.data.bag.tf_buffer import PoseTrack, TFBuffer, TFError
 
 S = 1_000_000_000  # ns per second
 T0 = 1_700_000_000 * S

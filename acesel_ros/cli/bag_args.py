@@ -1,13 +1,19 @@
-"""Command-line flags for bag input, shared by acesel-map and acesel-export."""
+"""Command-line flags for bag input (acesel-map, acesel-export, acesel-evaluate): the flags,
+BagSource from them, and the summary lines a bag read prints."""
 from __future__ import annotations
 
 import argparse
 
 from ..core.errors import InputError
-from ..data.rosbag import BagSource, is_bag  # noqa: F401  (is_bag is part of this module's API)
+from ..data.bag.options import BagSource
+from ..data.bag.source import is_bag
 
 BAG_FLAGS = ("image_topic", "camera_info_topic", "intrinsics", "pose_topic", "tf_parent",
              "tf_child", "camera_extrinsic", "depth_topic")
+# BagSource field -> the flag that sets it (so that library messages name the flag)
+FLAG_LABELS = {name: "--" + name.replace("_", "-") for name in BAG_FLAGS}
+FLAG_LABELS.update({"max_gap_s": "--max-gap", "min_translation_m": "--min-translation",
+                    "min_rotation_deg": "--min-rotation", "max_frames": "--max-frames"})
 
 
 def add_bag_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -59,7 +65,7 @@ def _numbers(text, counts: tuple[int, ...], flag: str):
 
 def bag_flags_given(args) -> list[str]:
     """Names of bag-only flags set on `args` (to refuse them for non-bag inputs)."""
-    return ["--" + f.replace("_", "-") for f in BAG_FLAGS if getattr(args, f, None)]
+    return [FLAG_LABELS[f] for f in BAG_FLAGS if getattr(args, f, None)]
 
 
 def bag_source_from_args(path, args) -> BagSource:
@@ -69,7 +75,6 @@ def bag_source_from_args(path, args) -> BagSource:
                          "folder with metadata.yaml)")
     if not getattr(args, "image_topic", None):
         raise InputError(f"{path}: bag input needs --image-topic")
-    ext = _numbers(getattr(args, "camera_extrinsic", None), (7, 16), "--camera-extrinsic")
     src = BagSource(
         path=path,
         image_topic=args.image_topic,
@@ -78,14 +83,31 @@ def bag_source_from_args(path, args) -> BagSource:
         pose_topic=getattr(args, "pose_topic", None),
         tf_parent=getattr(args, "tf_parent", None),
         tf_child=getattr(args, "tf_child", None),
-        camera_extrinsic=ext,
+        camera_extrinsic=_numbers(getattr(args, "camera_extrinsic", None), (7, 16),
+                                  "--camera-extrinsic"),
         depth_topic=getattr(args, "depth_topic", None),
         max_gap_s=float(getattr(args, "max_gap", 0.1)),
         min_translation_m=float(getattr(args, "min_translation", 0.0)),
         min_rotation_deg=float(getattr(args, "min_rotation", 0.0)),
         max_frames=getattr(args, "max_frames", None),
+        labels=FLAG_LABELS,
     )
-    if src.intrinsics is not None and src.camera_info_topic:
-        raise InputError("give --intrinsics or --camera-info-topic, not both")
     src.validate()
     return src
+
+
+def format_summary(summary: dict) -> str:
+    """Human-readable lines of a bag read's summary (read_bag_frames)."""
+    s = summary
+    lines = [f"bag {s.get('bag')} ({s.get('format')}): {s['used']} frames used of {s['images']} "
+             f"images on {s['image_topic']}",
+             f"  poses: {s['pose_source']}; stamps {s['pose_stamps']} (images {s['image_stamps']})",
+             f"  skipped: {s['no_pose']} without a pose within the gap, {s['dropped_keyframe']} "
+             f"below keyframe motion, {s['dropped_cap']} over --max-frames",
+             f"  intrinsics: {s['intrinsics']}" + ("; undistorted" if s.get("undistorted") else "")]
+    if "depth_topic" in s:
+        lines.append(f"  depth: {s['depth_topic']}: {s['with_depth']} frames with depth, "
+                     f"{s['no_depth']} without")
+    if s.get("warning"):
+        lines.append(f"  warning: {s['warning']}")
+    return "\n".join(lines)

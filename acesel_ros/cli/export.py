@@ -63,7 +63,8 @@ def holdout_split(frames: list[Frame], every: int) -> tuple[list[Frame], list[Fr
 def read_input(args) -> list[Frame]:
     """The frames acesel-map reads from args.input (bags with the bag flags)."""
     if is_bag(args.input):
-        from ..data.rosbag import format_summary, read_bag_frames
+        from ..data.bag.reader import read_bag_frames
+        from .bag_args import format_summary
 
         frames, summary = read_bag_frames(bag_source_from_args(args.input, args),
                                           progress=not args.quiet)

@@ -50,7 +50,8 @@ def _main(argv) -> int:
         base["minutes"] = args.minutes
     cfg = preset(args.preset, **merge_settings(base, settings(args)))
     if is_bag(args.input):
-        from ..data.rosbag import format_summary, read_bag_frames
+        from ..data.bag.reader import read_bag_frames
+        from .bag_args import format_summary
 
         frames, bag_summary = read_bag_frames(bag_source_from_args(args.input, args),
                                               progress=not args.quiet)

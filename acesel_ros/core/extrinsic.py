@@ -3,33 +3,17 @@
 Naming: T_a_b maps coordinates in frame b to frame a (= the pose of b in a). The localizer's
 pose is T_map_cam (camera-to-world). The `camera_to_base` parameter is T_base_cam (the camera's
 pose in the base frame, as `static_transform_publisher base camera` would give it), so the
-base's pose in the map is T_map_base = T_map_cam @ inv(T_base_cam).
+base's pose in the map is T_map_base = T_map_cam @ inv(T_base_cam). Parsing the parameter into
+T_base_cam is acesel_ros.io.pose.extrinsic_matrix.
 
 Covariance: 6x6 over (x, y, z, rotation about X, Y, Z), positions in the map frame and rotations
 about the fixed map axes (the geometry_msgs/PoseWithCovariance convention).
 """
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 
-from .errors import InputError
-from .geometry import invert, make_pose, quat_to_rotmat
-
-
-def extrinsic_matrix(camera_to_base: Sequence[float]) -> np.ndarray:
-    """[x, y, z, qw, qx, qy, qz] (camera pose in the base frame) -> T_base_cam (4x4).
-
-    The quaternion is normalised; a zero or non-finite one raises InputError.
-    """
-    v = np.asarray(list(camera_to_base), dtype=np.float64).reshape(-1)
-    if v.size != 7 or not np.all(np.isfinite(v)):
-        raise InputError("parameter camera_to_base must be 7 finite numbers "
-                         f"[x, y, z, qw, qx, qy, qz], got {list(camera_to_base)}")
-    if np.linalg.norm(v[3:]) < 1e-9:
-        raise InputError("parameter camera_to_base has a zero quaternion (qw, qx, qy, qz)")
-    return make_pose(quat_to_rotmat(v[3:]), v[:3])
+from .geometry import invert
 
 
 def camera_to_base_pose(T_map_cam: np.ndarray, T_base_cam: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from ..core.errors import InputError
 from ..core.frames import Frame, read_image
 from ..core.geometry import intrinsics, invert, make_pose, quat_to_rotmat
 from .imagesize import image_size
-from .undistort import Undistorter
+from ..io.undistort import Undistorter
 
 # model -> (number of params, function params -> (fx, fy, cx, cy, OpenCV distortion coefficients))
 _MODELS = {

@@ -47,7 +47,7 @@ from ..core.frames import Frame, read_image
 from ..core.geometry import intrinsics, is_rigid, scale_intrinsics
 from .ace_layout import IMAGE_SUFFIXES, RIGID_TOL
 from .imagesize import image_size
-from .undistort import Undistorter
+from ..io.undistort import Undistorter
 
 log = logging.getLogger(__name__)
 

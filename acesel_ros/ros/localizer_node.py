@@ -1,4 +1,4 @@
-"""ROS 2 node `localizer`: images in, camera poses in the map out (SPEC §5).
+"""ROS 2 node `localizer`: images in, camera poses in the map out.
 
     ros2 run acesel_ros localizer --ros-args -p map_path:=scene.acesel \
         -r image:=/camera/color/image_raw -r camera_info:=/camera/color/camera_info
@@ -7,7 +7,8 @@ A managed (lifecycle) node: `configure` reads the parameters and loads map and e
 `activate` subscribes and publishes, `deactivate` stops, `cleanup` frees the model. With
 `autostart` (the default) it walks itself to active at start-up. Callbacks only hand images to
 a one-slot mailbox; a single worker thread decodes, undistorts and localizes the newest one (at
-most max_rate_hz per second), passes the pose through the gate and publishes `pose` and
+most max_rate_hz per second; decoding and undistortion are acesel_ros.io's, the same as for
+bag input), passes the pose through the gate and publishes `pose` and
 `pose_with_covariance` stamped with the image's stamp; `~/relocalize` sends the next gated pose
 on `initialpose`. See docs/ros_node.md.
 """
@@ -33,13 +34,15 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from ..core.errors import InputError
-from ..core.extrinsic import extrinsic_matrix
 from ..core.gating import SequenceGate
 from ..core.memory import release_memory
 from ..core.pose_output import PoseOutput
-from .camera_model import CameraModel, Undistorter, camera_model_from_msg
-from .conversions import pose_stamped, pose_with_covariance_stamped, stamp_to_sec, usable_pose
-from .image_codec import DecodeError, decode_compressed_msg, decode_image_msg
+from ..io.camera_image import camera_image
+from ..io.camera_info import CameraModel, camera_model_from_msg, is_rectified_topic
+from ..io.errors import DecodeError
+from ..io.pose import extrinsic_matrix, usable_pose
+from ..io.stamp import stamp_to_sec
+from .conversions import pose_stamped, pose_with_covariance_stamped
 from .lifecycle import current_state, refuse_unavailable_transitions
 from .node_config import (PARAMS, SPECS, NodeConfig, check_runtime, check_value,
                           covariance_policy, parse_config)
@@ -147,7 +150,6 @@ class LocalizerNode(LifecycleNode):
         self._camera: Optional[CameraModel] = None
         self._camera_error: Optional[str] = None
         self._camera_key = None
-        self._undistort = Undistorter()
         self._initialpose_sent = False
         self._last_verdict = ""
 
@@ -160,7 +162,8 @@ class LocalizerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         try:
             cfg = parse_config({s.name: self.get_parameter(s.name).value for s in PARAMS})
-            T_base_cam = extrinsic_matrix(cfg.camera_to_base) if cfg.base_frame else None
+            T_base_cam = (extrinsic_matrix(cfg.camera_to_base, "parameter camera_to_base")
+                          if cfg.base_frame else None)
             # the solver's own bar is the gate's lowest one; the gate applies min_inliers
             solver_min = cfg.gate.low_inliers if cfg.gate.uses_low_inliers else cfg.min_inliers
             localizer = self._factory(map_path=cfg.map_path, encoder_path=cfg.encoder_path,
@@ -326,13 +329,15 @@ class LocalizerNode(LifecycleNode):
 
     # ----- callbacks (executor thread; never block) -----
     def _on_camera_info(self, msg: CameraInfo) -> None:
-        key = (tuple(msg.k), tuple(msg.d), msg.distortion_model, msg.width, msg.height,
-               msg.binning_x, msg.binning_y, msg.roi.width, msg.roi.height)
+        key = (tuple(msg.k), tuple(msg.d), tuple(msg.p), msg.distortion_model, msg.width,
+               msg.height, msg.binning_x, msg.binning_y, msg.roi.width, msg.roi.height)
         if key == self._camera_key:
             return
         self._camera_key = key
+        rectified = is_rectified_topic(self._image_topic)
         try:
-            self._camera, self._camera_error = camera_model_from_msg(msg), None
+            self._camera = camera_model_from_msg(msg, rectified=rectified)
+            self._camera_error = None
         except DecodeError as exc:
             self._camera, self._camera_error = None, str(exc)
             self._warn(f"ignoring camera_info on {self._info_topic}: {exc}")
@@ -363,9 +368,7 @@ class LocalizerNode(LifecycleNode):
         if not self._current(job) or localizer is None or cfg is None:
             return
         try:
-            img = decode_compressed_msg(job.msg) if job.compressed else decode_image_msg(job.msg)
-            job.camera.check_image_size(img.shape[1], img.shape[0])
-            img = self._undistort(img, job.camera)
+            img = camera_image(job.msg, job.compressed, job.camera)
         except DecodeError as exc:
             self._reject(str(exc))
             return

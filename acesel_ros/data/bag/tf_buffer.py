@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..core.geometry import make_pose, quat_to_rotmat, slerp
+from ...core.geometry import make_pose, quat_to_rotmat, slerp
 
 
 class TFError(LookupError):

@@ -1,4 +1,4 @@
-"""Image decoding without cv_bridge, CameraInfo parsing and undistortion (no ROS needed)."""
+"""Image decoding without cv_bridge: sensor_msgs/Image and CompressedImage payloads (io/image.py)."""
 from __future__ import annotations
 
 import array
@@ -7,10 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from acesel_ros.ros.camera_model import (Undistorter, camera_model_from_fields,
-                                         camera_model_from_msg)
-from acesel_ros.ros.image_codec import (DecodeError, decode_compressed, decode_image,
-                                        decode_image_msg)
+from acesel_ros.io.errors import DecodeError
+from acesel_ros.io.image import decode_compressed, decode_image, decode_image_msg
 
 RNG = np.random.default_rng(3)
 
@@ -119,99 +117,3 @@ def test_compressed_jpeg_and_errors():
         decode_compressed("jpeg", b"")
     with pytest.raises(DecodeError, match="depth"):
         decode_compressed("16UC1; compressedDepth png", b"\x00" * 20)
-
-
-# ----- CameraInfo -----
-def test_camera_info_k_is_row_major():
-    m = camera_model_from_fields([500, 0, 320.5, 0, 510, 240.25, 0, 0, 1], [0] * 5,
-                                 "plumb_bob", 640, 480)
-    assert m.K[0, 0] == 500 and m.K[1, 1] == 510
-    assert m.K[0, 2] == 320.5 and m.K[1, 2] == 240.25  # column-major would put cx at K[2, 0]
-    assert m.K[2].tolist() == [0, 0, 1]
-    assert not m.distorted and (m.width, m.height) == (640, 480)
-
-
-@pytest.mark.parametrize("k,reason", [
-    ([float("nan"), 0, 320, 0, 500, 240, 0, 0, 1], "NaN"),
-    ([500, 0, 320, 0, float("inf"), 240, 0, 0, 1], "NaN or inf"),
-    ([0] * 9, "fx=0 fy=0 is not positive"),
-    ([500, 0, 320, 0, -5, 240, 0, 0, 1], "fy=-5 is not positive"),
-    ([500, 0, 320, 0, 500, 240], "has 6 values, expected 9"),
-    ([500, 0, 320, 0, 500, 240, 0, 0, 0], "last row"),
-])
-def test_camera_info_bad_k_rejected(k, reason):
-    with pytest.raises(DecodeError) as e:
-        camera_model_from_fields(k, [], "plumb_bob", 640, 480)
-    assert reason in str(e.value)
-
-
-def test_camera_info_distortion_checks():
-    k = [500, 0, 320, 0, 500, 240, 0, 0, 1]
-    with pytest.raises(DecodeError, match="unsupported distortion_model 'weird'"):
-        camera_model_from_fields(k, [0.1, 0, 0, 0, 0], "weird")
-    assert not camera_model_from_fields(k, [0.0] * 5, "weird").distorted  # zeros: nothing to do
-    with pytest.raises(DecodeError, match="NaN"):
-        camera_model_from_fields(k, [float("nan"), 0, 0, 0, 0], "plumb_bob")
-    with pytest.raises(DecodeError, match="binning"):
-        camera_model_from_fields(k, [], "plumb_bob", 640, 480, binning_x=2)
-    assert camera_model_from_fields(k, [0.1, 0, 0, 0, 0], "plumb_bob").distorted
-
-
-def test_image_size_must_match_camera_info():
-    m = camera_model_from_fields([500, 0, 320, 0, 500, 240, 0, 0, 1], [], "", 640, 480)
-    m.check_image_size(640, 480)
-    with pytest.raises(DecodeError, match="image is 320x240 but camera_info is for 640x480"):
-        m.check_image_size(320, 240)
-    camera_model_from_fields([500, 0, 320, 0, 500, 240, 0, 0, 1]).check_image_size(99, 77)
-
-
-def test_camera_model_from_msg_fields():
-    from sensor_msgs.msg import CameraInfo
-    msg = CameraInfo(width=64, height=48, distortion_model="plumb_bob")
-    msg.k = [50.0, 0.0, 31.5, 0.0, 52.0, 23.5, 0.0, 0.0, 1.0]
-    msg.d = [0.0] * 5
-    m = camera_model_from_msg(msg)
-    assert m.K.tolist() == [[50, 0, 31.5], [0, 52, 23.5], [0, 0, 1]]
-
-
-# ----- undistortion -----
-def test_zero_distortion_is_identity():
-    img = RNG.integers(0, 256, (48, 64, 3), dtype=np.uint8)
-    m = camera_model_from_fields([50, 0, 32, 0, 50, 24, 0, 0, 1], [0.0] * 5, "plumb_bob")
-    und = Undistorter()
-    out = und(img, m)
-    np.testing.assert_array_equal(out, img)
-    assert und.cached == 0
-
-
-def _blob_centroid(img):
-    ys, xs = np.mgrid[: img.shape[0], : img.shape[1]]
-    w = img.astype(np.float64)
-    w[w < 0.2 * w.max()] = 0
-    return np.array([(w * xs).sum() / w.sum(), (w * ys).sum() / w.sum()])
-
-
-def _blob(h, w, centre, sigma=2.0):
-    ys, xs = np.mgrid[:h, :w]
-    g = np.exp(-((xs - centre[0]) ** 2 + (ys - centre[1]) ** 2) / (2 * sigma ** 2))
-    return (255 * g).astype(np.uint8)
-
-
-@pytest.mark.parametrize("model,D", [("plumb_bob", [-0.3, 0.1, 0.001, -0.002, 0.0]),
-                                     ("equidistant", [0.05, -0.02, 0.01, 0.0])])
-def test_undistortion_moves_a_point_to_its_pinhole_position(model, D):
-    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
-    pu = np.array([265.0, 205.0])  # where the point is in the undistorted (pinhole) image
-    ray = np.array([[[(pu[0] - 160) / 300, (pu[1] - 120) / 300, 1.0]]])
-    if model == "equidistant":
-        pd = cv2.fisheye.projectPoints(ray, np.zeros(3), np.zeros(3), K, np.array(D))[0]
-    else:
-        pd = cv2.projectPoints(ray, np.zeros(3), np.zeros(3), K, np.array(D))[0]
-    pd = pd.reshape(2)
-    assert np.linalg.norm(pd - pu) > 5  # the distortion really moves it
-    m = camera_model_from_fields(K.reshape(-1), D, model, 320, 240)
-    und = Undistorter()
-    out = und(_blob(240, 320, pd), m)
-    np.testing.assert_allclose(_blob_centroid(out), pu, atol=0.6)
-    und(_blob(240, 320, pd), m)
-    assert und.cached == 1  # same calibration: maps reused
