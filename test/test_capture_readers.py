@@ -1,5 +1,5 @@
-"""Capture readers (SPEC §2, "Capture formats"): NeRF-style transforms.json and LLFF
-poses_bounds.npy, their detection, and `acesel-export` of any input with --holdout-every.
+"""Capture readers: NeRF-style transforms.json and LLFF poses_bounds.npy, their detection, and
+`acesel-export` of any input with --holdout-every.
 
 Conventions are checked with hand-written files (a camera at a known place projects a known point
 where it must), round trips from known OpenCV camera-to-world poses, and, when the real captures
@@ -26,7 +26,8 @@ from acesel_ros.core.errors import InputError
 from acesel_ros.core.frames import to_grey
 from acesel_ros.core.geometry import intrinsics, invert, make_pose, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
-from acesel_ros.data.inputs import frames_from_path
+from acesel_ros.data.reader_protocol import ReadOptions
+from acesel_ros.data.registry import read_frames
 from acesel_ros.data.llff import read_llff
 from acesel_ros.data.nerf_transforms import read_nerf_transforms
 
@@ -123,7 +124,7 @@ def test_nerf_known_camera_projects_known_points(tmp_path):
         "fl_x": 100.0, "fl_y": 110.0, "cx": 41.0, "cy": 29.0, "w": 80, "h": 60,
         "frames": [{"file_path": "images/cam.png",
                     "transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 5], [0, 0, 0, 1]]}]}))
-    (f,) = frames_from_path(tmp_path)
+    (f,) = read_frames(tmp_path)
     assert f.name == "cam" and np.allclose(f.K, intrinsics(100, 110, 41, 29))
     assert np.allclose(f.pose[:3, 3], [0, 0, 5])
     assert np.allclose(f.pose[:3, 2], [0, 0, -1])  # OpenCV z: the viewing direction
@@ -139,7 +140,7 @@ def test_nerf_round_trip_shared_and_per_frame_intrinsics(tmp_path):
     for per_frame in (False, True):
         folder = tmp_path / f"pf{per_frame}"
         write_transforms(folder, poses, K, (48, 32), per_frame=per_frame)
-        frames = frames_from_path(folder)
+        frames = read_frames(folder)
         assert [f.name for f in frames] == [f"f{i:03d}" for i in range(5)]
         for f, T in zip(frames, poses):
             assert np.abs(f.pose - T).max() < 1e-9
@@ -165,7 +166,7 @@ def test_nerf_camera_angle_and_defaults(tmp_path):
         "camera_angle_x": angle,
         "frames": [{"file_path": "./train/r_0", "transform_matrix": np.eye(4).tolist()}]}))
     (tmp_path / "test").mkdir()  # train/ and test/ image folders: still not an ACE folder
-    (f,) = frames_from_path(tmp_path, "train")
+    (f,) = read_frames(tmp_path, ReadOptions(split="train"))
     fx = 0.5 * 40 / math.tan(0.5 * angle)
     assert np.allclose(f.K, intrinsics(fx, fx, 20, 20)) and f.name == "r_0"
     # camera_angle_y gives fy
@@ -188,7 +189,7 @@ def test_nerf_file_paths_with_and_without_extension_relative_to_the_json(tmp_pat
                    {"file_path": str(tmp_path / "elsewhere" / "c.png"),
                     "transform_matrix": np.eye(4).tolist()}]}))
     monkeypatch.chdir(tmp_path)  # not the json's folder
-    frames = frames_from_path(scene / "transforms.json")
+    frames = read_frames(scene / "transforms.json")
     assert [f.name for f in frames] == ["a", "b", "c"]
     assert frames[0].source.endswith("a.jpg")
 
@@ -199,7 +200,7 @@ def test_nerf_downscaled_images_scale_the_intrinsics(tmp_path):
     (tmp_path / "transforms.json").write_text(json.dumps({
         "fl_x": 100, "fl_y": 100, "cx": 47.5, "cy": 31.5, "w": 96, "h": 64,
         "frames": [{"file_path": "images/a.png", "transform_matrix": np.eye(4).tolist()}]}))
-    (f,) = frames_from_path(tmp_path)
+    (f,) = read_frames(tmp_path)
     assert np.allclose(f.K, intrinsics(50, 50, 23.5, 15.5))
 
 
@@ -221,7 +222,7 @@ def test_nerf_distortion_is_undistorted_onto_the_pinhole_K(tmp_path):
         "fl_x": 80.0, "fl_y": 80.0, "cx": 47.0, "cy": 31.0, "w": w, "h": h,
         "k1": D[0], "k2": D[1], "p1": D[2], "p2": D[3], "k3": D[4],
         "frames": [{"file_path": "images/d.png", "transform_matrix": np.eye(4).tolist()}]}))
-    (f,) = frames_from_path(tmp_path)
+    (f,) = read_frames(tmp_path)
     assert np.allclose(f.K, K)
     out = f.load_image()[:, :, 0].astype(np.float64)
     win = (np.abs(xx - target[0]) < 6) & (np.abs(yy - target[1]) < 6)
@@ -245,14 +246,14 @@ def test_nerf_depth_with_integer_scale(tmp_path):
         frames.append({"file_path": f"images/{n}.png", key: dep, "transform_matrix": np.eye(4).tolist()})
     data = {"fl_x": 50, "integer_depth_scale": 0.0005, "frames": frames}
     (tmp_path / "transforms.json").write_text(json.dumps(data))
-    a, b, c = frames_from_path(tmp_path)
+    a, b, c = read_frames(tmp_path)
     assert np.allclose(a.load_depth(), raw * 0.0005, atol=1e-7) and a.load_depth()[0, 0] == 0
     assert np.allclose(b.load_depth(), raw * 0.01, atol=1e-5)  # float depth: the capture's units
     dc = c.load_depth()
     assert dc.shape == (32, 48) and np.allclose(dc[::2, ::2], raw[::2, ::2] * 0.0005, atol=1e-7)
     del data["integer_depth_scale"]  # default: millimetres
     (tmp_path / "transforms.json").write_text(json.dumps(data))
-    assert np.allclose(frames_from_path(tmp_path)[0].load_depth(), raw * 0.001, atol=1e-7)
+    assert np.allclose(read_frames(tmp_path)[0].load_depth(), raw * 0.001, atol=1e-7)
 
 
 def test_nerf_missing_images_are_counted_in_one_warning(tmp_path, caplog):
@@ -262,7 +263,7 @@ def test_nerf_missing_images_are_counted_in_one_warning(tmp_path, caplog):
     for i in (0, 2, 3):
         (tmp_path / "images" / f"f{i:03d}.png").unlink()
     with caplog.at_level(logging.WARNING, logger=NERF_LOG):
-        frames = frames_from_path(tmp_path)
+        frames = read_frames(tmp_path)
     assert [f.name for f in frames] == ["f001", "f004"]
     records = [r for r in caplog.records if r.name == NERF_LOG]
     assert len(records) == 1
@@ -271,7 +272,7 @@ def test_nerf_missing_images_are_counted_in_one_warning(tmp_path, caplog):
     for i in (1, 4):
         (tmp_path / "images" / f"f{i:03d}.png").unlink()
     with pytest.raises(InputError, match="none of its 5 frames"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
 
 
 def _nerf_with(tmp_path, frame: dict, top=None):
@@ -294,7 +295,7 @@ def _nerf_with(tmp_path, frame: dict, top=None):
 def test_nerf_malformed_input_names_file_and_field(tmp_path, frame, top, match):
     _nerf_with(tmp_path, frame, top)
     with pytest.raises(InputError, match=match) as e:
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     assert str(tmp_path / "transforms.json") in str(e.value) and "\n" not in str(e.value)
 
 
@@ -304,16 +305,16 @@ def test_nerf_no_intrinsics_and_bad_files(tmp_path):
     path.write_text(json.dumps({"frames": [{"file_path": "images/a.png",
                                             "transform_matrix": np.eye(4).tolist()}]}))
     with pytest.raises(InputError, match=r"transforms.json: frames\[0\] .*no intrinsics .*fl_x"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     path.write_text("{not json")
     with pytest.raises(InputError, match="transforms.json: not valid JSON"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     path.write_text(json.dumps({"fl_x": 50}))
     with pytest.raises(InputError, match="transforms.json: no 'frames' list"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     path.write_text(json.dumps({"fl_x": 50, "frames": [{"transform_matrix": np.eye(4).tolist()}]}))
     with pytest.raises(InputError, match=r"frames\[0\]: no 'file_path'"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
 
 
 # ---------------------------------------------------------------- LLFF: conventions
@@ -325,7 +326,7 @@ def test_llff_known_camera_projects_known_points(tmp_path):
                                    dtype=np.float64).reshape(-1), [1.0, 10.0]])
     np.save(tmp_path / "poses_bounds.npy", row[None])
     write_image(tmp_path / "images_4" / "a.png", 100, 150)
-    (f,) = frames_from_path(tmp_path)
+    (f,) = read_frames(tmp_path)
     assert f.name == "a" and np.allclose(f.K, intrinsics(125, 125, 75, 50))
     assert np.allclose(project(f, [0, 0, 0]), [75, 50])
     assert np.allclose(project(f, [1, 0, 0]), [75 + 125 / 5, 50])  # world +x: image right
@@ -346,8 +347,8 @@ def test_llff_round_trip_and_image_folder_choice(tmp_path):
     # images_4 beside images_8: the smaller factor is used, with its focal
     for i in range(6):
         write_image(tmp_path / "images_4" / f"IMG_{i:04d}.png", 756, 1008, seed=i)
-    assert frames_from_path(tmp_path)[0].source.endswith(f"images_4{os.sep}IMG_0000.png")
-    assert np.isclose(frames_from_path(tmp_path)[0].K[0, 0], 3260.5 / 4)
+    assert read_frames(tmp_path)[0].source.endswith(f"images_4{os.sep}IMG_0000.png")
+    assert np.isclose(read_frames(tmp_path)[0].K[0, 0], 3260.5 / 4)
 
 
 def test_llff_malformed_input(tmp_path):
@@ -355,26 +356,26 @@ def test_llff_malformed_input(tmp_path):
     write_llff(tmp_path, [rand_pose(rng) for _ in range(3)], (400.0, 600.0, 500.0), factor=4)
     (tmp_path / "images_4" / "IMG_0002.png").unlink()
     with pytest.raises(InputError) as e:
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     msg = str(e.value)
     assert str(tmp_path / "images_4") in msg and "2 images" in msg and "3 poses" in msg
     np.save(tmp_path / "poses_bounds.npy", np.zeros((2, 15)))
     with pytest.raises(InputError, match=r"poses_bounds.npy: expected an N x 17 array .*\(2, 15\)"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     bad = np.stack([llff_row(np.eye(4), (400, 600, 500))] * 2)
     bad[1, :3] *= 2  # scaled rotation
     np.save(tmp_path / "poses_bounds.npy", bad)
     with pytest.raises(InputError, match=r"row 1 \(IMG_0001.png\): rotation is not orthonormal"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     bad = np.stack([llff_row(np.eye(4), (400, 300, 500))] * 2)  # 150x100 files are not 300 wide / 4
     np.save(tmp_path / "poses_bounds.npy", bad)
     with pytest.raises(InputError, match="not a rescale of the recorded 300x400"):
-        frames_from_path(tmp_path)
+        read_frames(tmp_path)
     other = tmp_path / "noimages"
     other.mkdir()
     np.save(other / "poses_bounds.npy", bad)
     with pytest.raises(InputError, match="no images/ or images_K/ folder"):
-        frames_from_path(other)
+        read_frames(other)
 
 
 # ---------------------------------------------------------------- acesel-export
@@ -413,7 +414,7 @@ def test_export_capture_writes_undistorted_images_and_opencv_poses(tmp_path):
     poses = [rand_pose(rng) for _ in range(4)]
     K = intrinsics(60, 60, 24, 16)
     write_transforms(tmp_path / "cap", poses, K, (48, 32), ext=".jpg", extra={"k1": -0.1, "p2": 0.001})
-    src = frames_from_path(tmp_path / "cap")
+    src = read_frames(tmp_path / "cap")
     out = tmp_path / "ace"
     assert export.main([str(tmp_path / "cap"), "--output", str(out), "-q"]) == 0
     got = read_ace_folder(out)
@@ -481,7 +482,7 @@ def _centres_spread(frames) -> float:
 @needs_real
 def test_real_fox_transforms(caplog):
     with caplog.at_level(logging.WARNING, logger=NERF_LOG):
-        frames = frames_from_path(REAL / "fox")
+        frames = read_frames(REAL / "fox")
     assert len(frames) == 50 and len({f.name for f in frames}) == 50
     warns = [r.getMessage() for r in caplog.records if r.name == NERF_LOG]
     assert len(warns) == 1 and "17 of 67 frames" in warns[0]
@@ -497,7 +498,7 @@ def test_real_fox_transforms(caplog):
 
 @needs_real
 def test_real_fern_llff():
-    frames = frames_from_path(REAL / "fern")
+    frames = read_frames(REAL / "fern")
     assert len(frames) == 20 and frames[0].name == "image000"
     f = frames[0]
     assert f.K[0, 0] == pytest.approx(3260.526 / 8, rel=1e-5) and np.allclose(f.K[:2, 2], [252, 189])
@@ -539,7 +540,7 @@ def test_real_fern_maps_and_localizes_held_out_frames(tmp_path):
     assert [r["name"] for r in rows] == [f.name for f in test]
     rot = [float(r["rot_err_deg"]) if r["ok"] == "1" else math.inf for r in rows]
     trans = [float(r["trans_err_cm"]) / 100 if r["ok"] == "1" else math.inf for r in rows]
-    spread = _centres_spread(frames_from_path(REAL / "fern"))
+    spread = _centres_spread(read_frames(REAL / "fern"))
     print(f"fern held-out: rotation {rot} deg, translation {trans} units (spread {spread:.2f}); "
           f"{time.monotonic() - t0:.0f} s")
     assert float(np.median(rot)) < 3.0, rot

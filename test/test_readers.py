@@ -13,7 +13,8 @@ from acesel_ros.core.geometry import intrinsics, invert, make_pose, quat_to_rotm
 from acesel_ros.data.ace_layout import read_ace_folder, resolve_folder, write_ace_folder
 from acesel_ros.data.colmap import read_colmap_model
 from acesel_ros.data.imagesize import image_size
-from acesel_ros.data.inputs import frames_from_path
+from acesel_ros.data.reader_protocol import ReadOptions
+from acesel_ros.data.registry import read_frames
 
 W, H = 48, 32
 
@@ -406,16 +407,16 @@ def test_colmap_bad_numbers(tmp_path, damage, pattern):
 
 # ---------------------------------------------------------------- detection
 
-def test_frames_from_path_picks_reader(tmp_path):
+def test_read_frames_picks_reader(tmp_path):
     make_ace(tmp_path / "S" / "train", n=3, seed=1)
     make_ace(tmp_path / "S" / "test", n=2, seed=2)
-    assert len(frames_from_path(tmp_path / "S")) == 3
-    assert len(frames_from_path(tmp_path / "S", split="test")) == 2
-    assert [f.name for f in frames_from_path(tmp_path / "S" / "test")] == ["a0", "a1"]
+    assert len(read_frames(tmp_path / "S")) == 3
+    assert len(read_frames(tmp_path / "S", ReadOptions(split="test"))) == 2
+    assert [f.name for f in read_frames(tmp_path / "S" / "test")] == ["a0", "a1"]
 
     poses, _ = colmap_project(tmp_path / "P", "PINHOLE 96 64 80 80 48 32", n=2)
     for p in (tmp_path / "P", tmp_path / "P" / "sparse" / "0"):
-        frames = frames_from_path(p)
+        frames = read_frames(p)
         assert [f.name for f in frames] == ["img0", "img1"]
         np.testing.assert_allclose(frames[1].pose, poses["img1"], atol=1e-9)
 
@@ -424,14 +425,14 @@ def test_frames_from_path_picks_reader(tmp_path):
     for f in (tmp_path / "P" / "sparse" / "0").iterdir():
         (flat / f.name).write_bytes(f.read_bytes())
     (tmp_path / "Q" / "images").symlink_to(tmp_path / "P" / "images")
-    assert len(frames_from_path(tmp_path / "Q")) == 2
+    assert len(read_frames(tmp_path / "Q")) == 2
 
     (tmp_path / "nothing").mkdir()
     with pytest.raises(InputError, match="cameras.txt"):
-        frames_from_path(tmp_path / "nothing")
+        read_frames(tmp_path / "nothing")
     with pytest.raises(InputError, match="no such"):
-        frames_from_path(tmp_path / "missing")
+        read_frames(tmp_path / "missing")
     (tmp_path / "B" / "sparse" / "0").mkdir(parents=True)
     (tmp_path / "B" / "sparse" / "0" / "cameras.bin").write_bytes(b"\0")
     with pytest.raises(InputError, match="model_converter"):
-        frames_from_path(tmp_path / "B")
+        read_frames(tmp_path / "B")

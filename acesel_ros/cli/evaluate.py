@@ -1,4 +1,5 @@
-"""acesel-evaluate: localize an ACE-layout folder and score against its poses/."""
+"""acesel-evaluate: localize posed frames (an ACE-layout folder or SCENE's test split, a
+capture, a COLMAP model or a bag) and score the poses against theirs."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +10,9 @@ import numpy as np
 
 from ..core.geometry import pose_error
 from ..core.atomic import write_text_atomic
+from .bag_args import add_bag_arguments
 from .common import add_common, run_main
+from .input_args import read_input
 from .localize import COLUMNS, localize_frames, poses_csv
 
 THRESHOLDS = [(0.05, 5.0), (0.10, 10.0), (0.50, 5.0), (5.0, 10.0)]  # (metres, degrees)
@@ -51,13 +54,15 @@ def table(summary: dict) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="acesel-evaluate", description=__doc__)
-    p.add_argument("folder", help="ACE-layout folder with poses/ (or SCENE: its test/ split)")
+    p.add_argument("folder", help="ACE-layout folder with poses/ (or SCENE: its test/ split), "
+                                  "capture folder, COLMAP model folder or bag (with the bag flags)")
     p.add_argument("--map", required=True, metavar="MAP")
     p.add_argument("--output", default=None, metavar="CSV",
                    help="per-frame CSV (default: MAP stem + _eval.csv beside the map); "
                         "a trajectory PNG is written beside it")
     p.add_argument("--min-inliers", type=int, default=None)
     add_common(p)
+    add_bag_arguments(p)
     return p
 
 
@@ -70,11 +75,11 @@ def evaluate(loc, frames, progress=True):
 def _main(argv) -> int:
     from ..core import plots
     from ..core.localizer import Localizer
-    from ..data.ace_layout import read_ace_folder
 
     args = build_parser().parse_args(argv)
     loc = Localizer(args.map, encoder_path=args.encoder, device=args.device, min_inliers=args.min_inliers)
-    frames = read_ace_folder(args.folder, split="test", require_poses=True)
+    frames = read_input(args.folder, args, "test", require_poses=True, progress=not args.quiet,
+                        show_summary=not args.quiet)
     rows, errs, summary = evaluate(loc, frames, not args.quiet)
     out = Path(args.output) if args.output else Path(args.map).with_name(Path(args.map).stem + "_eval.csv")
     lines = poses_csv(rows).splitlines()

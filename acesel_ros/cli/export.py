@@ -1,5 +1,5 @@
 """`acesel-export INPUT --output DIR [--holdout-every N] [bag flags]`: the frames acesel-map would
-train on, as an ACE-layout folder (SPEC §3, "Capture formats").
+train on, as an ACE-layout folder.
 
 INPUT is anything acesel-map reads: an ACE folder or SCENE (its train/ split), a COLMAP text model,
 a capture (transforms.json, poses_bounds.npy) or a bag (with the same bag flags as acesel-map).
@@ -21,8 +21,9 @@ from ..core.atomic import atomic_dir
 from ..core.errors import InputError
 from ..core.frames import Frame
 from ..data.ace_layout import write_ace_folder
-from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
+from .bag_args import add_bag_arguments
 from .common import run_main
+from .input_args import read_input
 
 PROG = "acesel-export"
 
@@ -60,25 +61,6 @@ def holdout_split(frames: list[Frame], every: int) -> tuple[list[Frame], list[Fr
     return train, test
 
 
-def read_input(args) -> list[Frame]:
-    """The frames acesel-map reads from args.input (bags with the bag flags)."""
-    if is_bag(args.input):
-        from ..data.bag.reader import read_bag_frames
-        from .bag_args import format_summary
-
-        frames, summary = read_bag_frames(bag_source_from_args(args.input, args),
-                                          progress=not args.quiet)
-        if not args.quiet:
-            print(format_summary(summary), file=sys.stderr)
-        return frames
-    given = bag_flags_given(args)
-    if given:
-        raise InputError(f"{args.input}: bag options given ({', '.join(given)}), but this is not a bag")
-    from ..data.inputs import frames_from_path
-
-    return frames_from_path(args.input, "train")
-
-
 def export(args) -> Path:
     out = Path(args.output).expanduser()
     if out.exists() and not args.force:
@@ -87,7 +69,8 @@ def export(args) -> Path:
         raise InputError(f"{out}: exists and is not a folder")
     if args.holdout_every is not None and args.holdout_every < 2:
         raise InputError(f"--holdout-every: must be at least 2, got {args.holdout_every}")
-    frames = read_input(args)
+    frames = read_input(args.input, args, "train", progress=not args.quiet,
+                        show_summary=not args.quiet)
     if not frames:
         raise InputError(f"{args.input}: no frames to export")
     splits = holdout_split(frames, args.holdout_every) if args.holdout_every else None

@@ -7,8 +7,9 @@ import sys
 from pathlib import Path
 
 from ..core.config import DEFAULT_MAP_PRESET, PRESETS, STRATEGIES, preset
-from .bag_args import add_bag_arguments, bag_flags_given, bag_source_from_args, is_bag
+from .bag_args import add_bag_arguments
 from .common import add_common, merge_settings, run_main, settings
+from .input_args import read_input
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,7 +42,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv) -> int:
     from ..core.trainer import train_map
-    from ..data.inputs import frames_from_path
 
     args = build_parser().parse_args(argv)
     base = dict(heads=args.heads, seed=args.seed, device=args.device, use_depth=not args.no_depth,
@@ -49,19 +49,7 @@ def _main(argv) -> int:
     if args.minutes is not None:
         base["minutes"] = args.minutes
     cfg = preset(args.preset, **merge_settings(base, settings(args)))
-    if is_bag(args.input):
-        from ..data.bag.reader import read_bag_frames
-        from .bag_args import format_summary
-
-        frames, bag_summary = read_bag_frames(bag_source_from_args(args.input, args),
-                                              progress=not args.quiet)
-        print(format_summary(bag_summary), file=sys.stderr)
-    else:
-        if bag_flags_given(args):
-            from ..core.errors import InputError
-
-            raise InputError(f"{args.input}: bag options given, but this is not a bag")
-        frames = frames_from_path(args.input, "train")
+    frames = read_input(args.input, args, "train", progress=not args.quiet)
     out = Path(args.output)
     plots = Path(args.plots) if args.plots else out.parent / (out.stem + "_plots")
     s = train_map(frames, out, cfg, progress=not args.quiet, encoder_path=args.encoder, plots_dir=plots)

@@ -1,4 +1,4 @@
-"""Read and write image-folder datasets in the ACE / DSAC* layout (SPEC §2).
+"""Read and write image-folder datasets in the ACE / DSAC* layout.
 
     FOLDER/rgb/NAME.(png|jpg|jpeg)   image
     FOLDER/poses/NAME.txt            4x4 camera-to-world, 4 lines of 4 numbers
@@ -37,6 +37,18 @@ _TAGS = (".color", ".rgb", ".image", ".pose", ".poses", ".calibration", ".calib"
          ".depth")
 # 7-Scenes marks unknown depth with 65535 as well as 0.
 _DEPTH_PNG_INVALID = 65535
+
+
+def holds_rgb(path, split: str = "train") -> bool:
+    """The folder holds rgb/, or SPLIT/rgb/ (a SCENE folder)."""
+    p = Path(path)
+    return (p / "rgb").is_dir() or (p / split / "rgb").is_dir()
+
+
+def is_ace_folder(path, split: str = "train") -> bool:
+    """An ACE folder itself, or a SCENE with SPLIT/rgb/ (or with both train/ and test/)."""
+    p = Path(path)
+    return holds_rgb(p, split) or ((p / "train").is_dir() and (p / "test").is_dir())
 
 
 def resolve_folder(path, split: str = "train") -> Path:

@@ -1,4 +1,4 @@
-"""Read a COLMAP text model (cameras.txt + images.txt) as frames (SPEC §2).
+"""Read a COLMAP text model (cameras.txt + images.txt) as frames.
 
 Binary models (cameras.bin) are not read: convert them with
 `colmap model_converter --input_path sparse/0 --output_path sparse/0 --output_type TXT`.
@@ -159,6 +159,31 @@ def find_image_dir(model_dir: Path, first_image: str) -> Path:
             return c
     raise InputError(f"{model_dir}: image folder not found (looked for {first_image} in "
                      f"{', '.join(str(c) for c in candidates)}); pass the image folder explicitly")
+
+
+def _model_places(path: Path) -> tuple[Path, ...]:
+    return (path, path / "sparse" / "0", path / "sparse")
+
+
+def text_model_dir(path) -> Path | None:
+    """The folder holding cameras.txt + images.txt: `path`, `path/sparse/0` or `path/sparse`."""
+    for d in _model_places(Path(path)):
+        if (d / "cameras.txt").is_file() and (d / "images.txt").is_file():
+            return d
+    return None
+
+
+def binary_model_dir(path) -> Path | None:
+    """The folder holding a binary model (cameras.bin), looked for in the same places."""
+    for d in _model_places(Path(path)):
+        if (d / "cameras.bin").is_file():
+            return d
+    return None
+
+
+def binary_model_error(model_dir: Path) -> InputError:
+    return InputError(f"{model_dir}: binary COLMAP model; convert it with colmap model_converter "
+                      f"--input_path {model_dir} --output_path {model_dir} --output_type TXT")
 
 
 def read_colmap_model(model_dir, image_dir=None) -> list[Frame]:

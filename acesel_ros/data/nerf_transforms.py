@@ -1,5 +1,4 @@
-"""Read a NeRF-style capture (instant-ngp / nerfstudio `transforms.json`) as frames (SPEC §2,
-"Capture formats").
+"""Read a NeRF-style capture (instant-ngp / nerfstudio `transforms.json`) as frames.
 
     FOLDER/transforms.json     (or transforms_SPLIT.json, as the NeRF synthetic scenes)
     {"fl_x": ..., "fl_y": ..., "cx": ..., "cy": ..., "w": ..., "h": ..., "k1": ..., ...,
