@@ -105,3 +105,46 @@ def test_undistortion_moves_a_point_to_its_pinhole_position(model, D):
     np.testing.assert_allclose(_blob_centroid(out), pu, atol=0.6)
     und(_blob(240, 320, pd))
     assert und.cached == 1  # same calibration: maps reused
+
+
+# ----- rules both the bag and the node follow -----
+K9 = [500, 0, 320, 0, 510, 240, 0, 0, 1]
+P12 = [400, 0, 300, 0, 0, 410, 200, 0, 0, 0, 1, 0]
+
+
+def test_rectified_topic_takes_the_projection_matrix():
+    from acesel_ros.io.camera_info import is_rectified_topic
+    m = camera_model_from_fields(K9, [0.1, 0, 0, 0, 0], "plumb_bob", 640, 480, p=P12,
+                                 rectified=True)
+    assert m.K.tolist() == [[400, 0, 300], [0, 410, 200], [0, 0, 1]] and not m.distorted
+    raw = camera_model_from_fields(K9, [0.1, 0, 0, 0, 0], "plumb_bob", 640, 480, p=P12)
+    assert raw.K[0, 0] == 500 and raw.distorted
+    # an unusable P (all zeros, as uncalibrated drivers publish) falls back to k and d
+    assert camera_model_from_fields(K9, [0.1, 0, 0, 0, 0], "plumb_bob", p=[0] * 12,
+                                    rectified=True).K[0, 0] == 500
+    assert is_rectified_topic("/cam/image_rect_color")
+    assert is_rectified_topic("/cam/image_rect/compressed")
+    assert not is_rectified_topic("/cam/image_raw") and not is_rectified_topic("/rect/image")
+
+
+def test_model_names_and_coefficient_counts():
+    assert camera_model_from_fields(K9, [0.1, 0, 0, 0, 0], "").distorted  # empty: standard
+    fish = camera_model_from_fields(K9, [0.1, 0.01, 0, 0, 0], "fisheye")
+    assert fish.fisheye and fish.D.tolist() == [0.1, 0.01, 0, 0]
+    with pytest.raises(DecodeError, match="d has 3 values, equidistant needs 4"):
+        camera_model_from_fields(K9, [0.1, 0, 0], "equidistant")
+    with pytest.raises(DecodeError, match="d has 6 values, not a valid plumb_bob model"):
+        camera_model_from_fields(K9, [0.1] * 6, "plumb_bob")
+    with pytest.raises(DecodeError, match=r"region of interest \(roi\)"):
+        camera_model_from_fields(K9, [], "plumb_bob", 640, 480, roi_width=320, roi_height=240)
+    assert not camera_model_from_fields(K9, [], "", 640, 480, roi_width=640,
+                                        roi_height=480).distorted
+
+
+def test_ros1_field_spelling():
+    from types import SimpleNamespace
+    msg = SimpleNamespace(K=K9, D=[0.0] * 5, P=P12, distortion_model="plumb_bob", width=640,
+                          height=480, binning_x=0, binning_y=0,
+                          roi=SimpleNamespace(width=0, height=0))
+    assert camera_model_from_msg(msg).K[1, 1] == 510
+    assert camera_model_from_msg(msg, rectified=True).K[1, 1] == 410

@@ -117,3 +117,19 @@ def test_compressed_jpeg_and_errors():
         decode_compressed("jpeg", b"")
     with pytest.raises(DecodeError, match="depth"):
         decode_compressed("16UC1; compressedDepth png", b"\x00" * 20)
+
+
+def test_last_row_may_come_without_its_padding():
+    img = RNG.integers(0, 256, (3, 4), dtype=np.uint8)
+    data = padded(img, 6)[:-2]  # 6 * 2 + 4 bytes
+    np.testing.assert_array_equal(decode_image(3, 4, "mono8", 6, False, data), img)
+    with pytest.raises(DecodeError, match="data has 15 bytes, expected step\\*height = 6\\*3 = "
+                                          "18; it does not fit 4x3 mono8 with step 6"):
+        decode_image(3, 4, "mono8", 6, False, data[:-1])
+
+
+def test_encoding_names_any_case():
+    img = RNG.integers(0, 256, (2, 3, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(decode_image(2, 3, "RGB8", 9, False, img.tobytes()), img)
+    np.testing.assert_array_equal(decode_image(2, 3, "8uc1", 3, False, img[:, :, 0].tobytes()),
+                                  img[:, :, 0])

@@ -77,9 +77,9 @@ def _main(argv) -> int:
     from ..core.localizer import Localizer
 
     args = build_parser().parse_args(argv)
-    loc = Localizer(args.map, encoder_path=args.encoder, device=args.device, min_inliers=args.min_inliers)
     frames = read_input(args.folder, args, "test", require_poses=True, progress=not args.quiet,
-                        show_summary=not args.quiet)
+                        show_summary=not args.quiet)  # bad input fails before the model loads
+    loc = Localizer(args.map, encoder_path=args.encoder, device=args.device, min_inliers=args.min_inliers)
     rows, errs, summary = evaluate(loc, frames, not args.quiet)
     out = Path(args.output) if args.output else Path(args.map).with_name(Path(args.map).stem + "_eval.csv")
     lines = poses_csv(rows).splitlines()
