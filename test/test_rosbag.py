@@ -11,10 +11,10 @@ from acesel_ros.cli import bag_args, export
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.geometry import make_pose, rotmat_to_quat
 from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.data.bag import loaders
 from acesel_ros.data.bag.options import BagSource
 from acesel_ros.data.bag.reader import read_bag_frames
 from acesel_ros.data.bag.source import is_bag
-from acesel_ros.io import camera_image
 from bag_fixtures import OPTICAL_IN_LINK, axis_angle, tiny_scene, write_scene_bag
 
 KINDS = ("sqlite3", "mcap", "ros1")
@@ -149,8 +149,8 @@ def test_distorted_camera_info_undistorts(tmp_path):
 def test_images_are_read_lazily_and_loaders_pickle(tmp_path, scene, monkeypatch):
     path = write_scene_bag(tmp_path / "b", "sqlite3", scene)
     calls = []
-    real = camera_image.camera_image
-    monkeypatch.setattr(camera_image, "camera_image", lambda *a: calls.append(1) or real(*a))
+    real = loaders.camera_image
+    monkeypatch.setattr(loaders, "camera_image", lambda *a: calls.append(1) or real(*a))
     frames, _ = read(path, pose_topic="/robot_pose")
     assert calls == []  # nothing decoded while reading
     assert np.array_equal(frames[4].load_image(), scene.images[4]) and len(calls) == 1
@@ -217,6 +217,19 @@ def test_missing_topic_lists_topics(full_bag):
     with pytest.raises(InputError, match=r"frame 'camera' is not in the TF tree \(frames: base_link, "
                                          r"camera_optical, map\)"):
         read(path, tf_parent="map", tf_child="camera")
+
+
+def test_library_messages_name_fields_not_flags(full_bag):
+    _kind, path = full_bag
+    with pytest.raises(InputError, match=r"image_topic /camera/nope is not in the bag") as e:
+        read_bag_frames(BagSource(path, image_topic="/camera/nope", pose_topic="/robot_pose"),
+                        progress=False)
+    assert "--" not in str(e.value)
+    with pytest.raises(InputError, match=r"^max_gap_s must be > 0 seconds"):
+        read_bag_frames(BagSource(path, image_topic=IMG, pose_topic="/p", max_gap_s=0))
+    frames, summ = read_bag_frames(BagSource(path, image_topic=IMG, tf_parent="map",
+                                             tf_child="base_link"), progress=False)
+    assert "use tf_child camera_optical" in summ["warning"]
 
 
 def test_unsupported_encoding(tmp_path, scene):

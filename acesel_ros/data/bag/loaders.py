@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from ...core.errors import InputError
-from ...io import camera_image as camera_image_module
+from ...io.camera_image import camera_image
 from ...io.camera_info import CameraModel
 from ...io.depth import decode_depth_msg
 from ...io.errors import DecodeError
@@ -26,7 +26,7 @@ class ImageLoader:
     def __call__(self) -> np.ndarray:
         msg = self.store.message(self.ref)
         try:
-            return camera_image_module.camera_image(msg, self.ref.compressed, self.camera)
+            return camera_image(msg, self.ref.compressed, self.camera)
         except DecodeError as e:
             raise DecodeError(f"{self.where}: {e}") from None
 
