@@ -1,5 +1,4 @@
-"""Read a NeRF-style capture (instant-ngp / nerfstudio `transforms.json`) as frames (SPEC §2,
-"Capture formats").
+"""Read a NeRF-style capture (instant-ngp / nerfstudio `transforms.json`) as frames.
 
     FOLDER/transforms.json     (or transforms_SPLIT.json, as the NeRF synthetic scenes)
     {"fl_x": ..., "fl_y": ..., "cx": ..., "cy": ..., "w": ..., "h": ..., "k1": ..., ...,
@@ -47,7 +46,7 @@ from ..core.frames import Frame, read_image
 from ..core.geometry import intrinsics, is_rigid, scale_intrinsics
 from .ace_layout import IMAGE_SUFFIXES, RIGID_TOL
 from .imagesize import image_size
-from .undistort import Undistorter
+from ..io.undistort import Undistorter
 
 log = logging.getLogger(__name__)
 
