@@ -14,6 +14,6 @@ print("torch", torch.__version__, "cuda available:", torch.cuda.is_available(),
       torch.cuda.get_device_name(0) if torch.cuda.is_available() else "")
 print("device auto ->", resolve_device("auto"))
 PY
-PYTHONUNBUFFERED=1 "$PY" scripts/minutes_curve.py --device cuda --out "$OUT_DIR" \
+PYTHONUNBUFFERED=1 "$PY" -m acesel_lab.diagnostics.minutes_curve --device cuda --out "$OUT_DIR" \
     --method paper=paper --method budget=budget --method ace=cpu_wide \
     --scene room_plain:0 --scene lighting_occluders:0

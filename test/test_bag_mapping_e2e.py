@@ -15,7 +15,7 @@ from acesel_ros.core.localizer import Localizer  # noqa: E402
 from acesel_ros.core.geometry import make_pose  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
 from acesel_ros.data.rosbag import BagSource, read_bag_frames  # noqa: E402
-from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),
                                 reason=f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet")

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acesel_ros.cli import bench
-from acesel_ros.cli import bench_report as rep
+from acesel_lab.bench import cli, families, outputs, plan
+from acesel_lab.bench import report as rep
 from acesel_ros.core.errors import InputError
 
 
@@ -71,7 +71,7 @@ def test_ties_are_not_a_best():
     assert rep.best_by(aggs, "pct_50cm5deg") is None
     md = rep.group_table(aggs, ["strategy"], ["pct_50cm5deg"], {"facade": "pct_50cm5deg"}, "family")
     assert "**" not in md
-    assert bench.summary_lines(rows) == ["facade: no single best in pct_50cm5deg"]
+    assert outputs.summary_lines(rows) == ["facade: no single best in pct_50cm5deg"]
 
 
 def test_grid_table_sigma_gamma():
@@ -104,13 +104,13 @@ def test_plots_write_pngs(tmp_path):
 
 
 def _args(*argv):
-    return bench.build_parser().parse_args(list(argv))
+    return cli.build_parser().parse_args(list(argv))
 
 
 def test_plan_counts_and_shared_runs():
     args = _args("--families", "room_plain,facade,large,lighting_occluders", "--seeds", "0,1,2",
                  "--preset", "cpu", "--ensemble", "--sigma-gamma", "room_plain")
-    runs = bench.plan(args)
+    runs = plan.plan(args)
     by = {e: [r for r in runs if r["experiment"] == e] for e in ("strategies", "ensemble", "sigma_gamma")}
     assert len(by["strategies"]) == 4 * 4 * 3
     assert len(by["ensemble"]) == 2 * 3 and {r["heads"] for r in by["ensemble"]} == {1, 4}
@@ -119,14 +119,14 @@ def test_plan_counts_and_shared_runs():
     assert {r["gamma"] for r in by["sigma_gamma"]} == {5.0, 7.0}
     assert {r["preset"] for r in runs} == {"cpu"}
     # K=1 on large and (sigma 0.3, gamma 7) on room_plain are the strategies runs: trained once
-    assert len({bench.run_key(r) for r in runs}) == len(runs) - 3 - 3
+    assert len({plan.run_key(r) for r in runs}) == len(runs) - 3 - 3
 
 
 def test_set_changes_every_run_and_is_reported():
     args = _args("--families", "room_plain", "--set", "attention_iterations=300", "--set", "attention_entropy=0.1")
-    assert bench.settings(args) == {"attention_iterations": 300, "attention_entropy": 0.1}
-    assert bench.overrides(args) == bench.settings(args)  # no smoke shrinking
-    md, _ = bench.report(ROWS, args)
+    assert plan.settings(args) == {"attention_iterations": 300, "attention_entropy": 0.1}
+    assert plan.overrides(args) == plan.settings(args)  # no smoke shrinking
+    md, _ = outputs.report(ROWS, args)
     assert "changed for every run: {'attention_iterations': 300, 'attention_entropy': 0.1}" in md
     assert "smoke run" not in md
 
@@ -137,17 +137,17 @@ def test_set_nested_sampling_field_reaches_the_config():
     from acesel_ros.core.errors import InputError
 
     args = _args("--families", "room_plain", "--set", "sampling.random_share=0.3", "--set", "max_iterations=7")
-    assert bench.settings(args) == {"sampling": {"random_share": 0.3}, "max_iterations": 7}
-    kw = merge_settings(bench.overrides(args), {"sampling": {"strategy": "edge", "sigma": 0.2}})
+    assert plan.settings(args) == {"sampling": {"random_share": 0.3}, "max_iterations": 7}
+    kw = merge_settings(plan.overrides(args), {"sampling": {"strategy": "edge", "sigma": 0.2}})
     cfg = preset("cpu", **kw)
     assert (cfg.sampling.strategy, cfg.sampling.sigma, cfg.sampling.random_share) == ("edge", 0.2, 0.3)
     assert cfg.max_iterations == 7 and cfg.sampling.gamma_px == 7.0
     # plan() takes --set sampling fields as its base (the run labels show them)
-    runs = bench.plan(_args("--families", "room_plain", "--set", "sampling.sigma=0.2"))
+    runs = plan.plan(_args("--families", "room_plain", "--set", "sampling.sigma=0.2"))
     assert {r["sigma"] for r in runs} == {0.2}
     for bad in ("sampling.strategy=random", "sampling.nope=1", "loss.x=2"):
         with pytest.raises(InputError, match="--set"):
-            bench.settings(_args("--families", "room_plain", "--set", bad))
+            plan.settings(_args("--families", "room_plain", "--set", bad))
 
 
 def test_plan_encoders_experiment(tmp_path):
@@ -155,30 +155,30 @@ def test_plan_encoders_experiment(tmp_path):
     a.write_bytes(b"x")
     b.write_bytes(b"y")
     args = _args("--encoders", f"{a},{b}", "--encoder-families", "room_plain,facade", "--seeds", "0,1")
-    runs = bench.plan(args)
+    runs = plan.plan(args)
     assert len(runs) == 2 * 2 * 2 and {r["experiment"] for r in runs} == {"encoders"}
     assert {r["strategy"] for r in runs} == {"attention_edge"}
-    keys = {bench.run_key(r) for r in runs}
+    keys = {plan.run_key(r) for r in runs}
     assert len(keys) == 8 and any(k.endswith("_enc_b_seed1") for k in keys)
     # the same configuration without an own encoder is another run
-    assert bench.run_key({**runs[0], "encoder": None}) not in keys
+    assert plan.run_key({**runs[0], "encoder": None}) not in keys
     rows = [{**r, "encoder": Path(r["encoder"]).name, "pct_5cm5deg": 10.0 * (r["encoder"] == str(b)),
              "pct_50cm5deg": 50.0} for r in runs]
-    md, _ = bench.report(rows, args)
+    md, _ = outputs.report(rows, args)
     assert "### Encoders at equal mapping budget (attention_edge)" in md
     assert "| room_plain | enc_b.safetensors |" in md
-    lines = bench.summary_lines(rows)
+    lines = outputs.summary_lines(rows)
     assert "encoders on room_plain (pct_5cm5deg): enc_a.safetensors 0.0 ± 0.0, enc_b.safetensors 10.0 ± 0.0" in lines
     with pytest.raises(InputError, match="encoder weights file not found"):
-        bench.plan(_args("--encoders", str(tmp_path / "missing.safetensors")))
+        plan.plan(_args("--encoders", str(tmp_path / "missing.safetensors")))
 
 
 def test_report_and_summary_on_fake_rows():
     args = _args("--families", "room_plain,facade", "--seeds", "0,1,2")
-    md, aggs = bench.report(ROWS, args)
+    md, aggs = outputs.report(ROWS, args)
     assert "### Sampling strategies at equal training budget" in md
     assert "| room_plain | random | 100.0 ± 0.0 | 1.20 ± 0.20 | 12.0 ± 2.0 |" in md
-    lines = bench.summary_lines(ROWS)
+    lines = outputs.summary_lines(ROWS)
     # room_plain's headline is 5 cm / 5 deg, facade's 50 cm / 5 deg
     assert lines[0] == ("room_plain: best attention_edge (pct_5cm5deg 55.0 ± 47.7); attention_edge "
                         "55.0 ± 47.7 vs random 50.0 ± 10.0")
@@ -196,7 +196,7 @@ def test_report_and_summary_on_fake_rows():
     (["--encoders", "nope.safetensors"], "nope.safetensors: encoder weights file not found"),
 ])
 def test_bad_usage_exits_2(argv, msg, tmp_path, capsys):
-    assert bench.main(argv + ["--out", str(tmp_path)]) == 2
+    assert cli.main(argv + ["--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "scenes").exists()
@@ -207,22 +207,22 @@ def test_resume_and_report_only(tmp_path, monkeypatch, capsys):
     calls = []
 
     def fake_run_one(run, scene, args, map_path):
-        calls.append(bench.run_key(run))
+        calls.append(plan.run_key(run))
         return _row(run["family"], run["strategy"], run["seed"], 10.0 + run["seed"], 50.0)
 
-    monkeypatch.setattr(bench, "run_one", fake_run_one)
+    monkeypatch.setattr(families, "run_one", fake_run_one)
     small = ["--height", "36", "--train", "4", "--test", "3", "--out", str(tmp_path), "--quiet"]
-    assert bench.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1"] + small) == 0
+    assert cli.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1"] + small) == 0
     assert len(calls) == 2
-    assert bench.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1,2"] + small) == 0
+    assert cli.main(["--families", "room_plain", "--strategies", "random", "--seeds", "0,1,2"] + small) == 0
     assert len(calls) == 3  # seeds 0 and 1 reused, seed 2 trained
     capsys.readouterr()
-    assert bench.main(["--families", "room_plain", "--strategies", "random,edge", "--seeds", "0,1,2",
+    assert cli.main(["--families", "room_plain", "--strategies", "random,edge", "--seeds", "0,1,2",
                        "--report-only"] + small) == 0
     assert len(calls) == 3  # nothing trained
     md = (tmp_path / "bench.md").read_text()
     assert "| room_plain | random | 100.0 ± 0.0 | 1.10 ± 0.10 | 11.0 ± 1.0 |" in md
     assert "Not yet run (3;" in md and "`room_plain_edge_k1_s0.3_g7_cpu_seed2`" in md
-    assert bench.main(["--families", "facade", "--report-only"] + small) == 2
+    assert cli.main(["--families", "facade", "--report-only"] + small) == 2
     assert not list((tmp_path / "scenes").glob("facade*"))  # nothing generated to report nothing
     assert "none of the 4 planned runs is finished" in capsys.readouterr().err

@@ -1,15 +1,16 @@
-"""scripts/encoder_probe.py --scene-wide: a query cell's best match among all mapping cells,
-right when its surface point is within the radius. Checked on queries placed exactly at
-mapping poses (every cell finds itself) and with features that carry no information."""
+"""acesel_lab.diagnostics.encoder_probe --scene-wide: a query cell's best match among all
+mapping cells, right when its surface point is within the radius. Checked on queries placed
+exactly at mapping poses (every cell finds itself) and with features that carry no information."""
 from __future__ import annotations
 
 from dataclasses import replace
 
 import torch
 
+from acesel_lab.diagnostics import encoder_probe as probe
+from acesel_lab.scenes.families import build_family
 from acesel_ros.core.encoder import FastEncoder
-from acesel_ros.data.scenes import build_family
-from script_modules import identical_views_scene, load_script
+from scene_fixtures import identical_views_scene
 
 
 class _Noise(torch.nn.Module):
@@ -18,7 +19,6 @@ class _Noise(torch.nn.Module):
 
 
 def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
-    probe = load_script("encoder_probe")
     torch.manual_seed(0)
     same = identical_views_scene()
     with torch.no_grad():
@@ -32,7 +32,6 @@ def test_scene_wide_probe_finds_identical_views_and_rejects_noise():
 def test_scene_wide_probe_leaves_out_unmapped_cells():
     """Occluders were never mapped: their cells are not counted, so with identical views and
     occluders the probe still finds every counted cell."""
-    probe = load_script("encoder_probe")
     torch.manual_seed(0)
     scene = build_family("lighting_occluders", seed=3, n_train=4, n_test=3, height=96)
     occluded = replace(scene, train=scene.test, test_lights=None)  # mapped from the query poses

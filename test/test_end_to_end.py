@@ -1,4 +1,4 @@
-"""End to end through the commands (SPEC §3): generate a tiny scene, `acesel-map` it with the
+"""End to end through the commands: generate a tiny scene, `acesel-map` it with the
 shipped encoder, `acesel-localize` and `acesel-evaluate` its queries, and check the files,
 exit codes and accuracy. The accuracy bound is one a broken loss, solver or pose convention
 would miss: a wrong convention puts cameras metres away, a broken loss gives no inliers."""
@@ -12,7 +12,7 @@ import pytest
 
 from acesel_ros.core.geometry import pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
-from acesel_ros.data.synthetic import generate_scene
+from acesel_lab.scenes.synthetic import generate_scene
 
 COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")
 

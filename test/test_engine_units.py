@@ -280,7 +280,7 @@ def test_ensemble_of_two_heads_end_to_end(tmp_path):
     from acesel_ros.core.localizer import Localizer
     from acesel_ros.core.trainer import train_map
     from acesel_ros.data.ace_layout import read_ace_folder
-    from acesel_ros.data.synthetic import generate_scene
+    from acesel_lab.scenes.synthetic import generate_scene
 
     scene = generate_scene(tmp_path / "s", seed=5, n_train=24, n_test=2, height=120)
     cfg = preset("test", heads=2, image_height=120, buffer_size=8000, max_iterations=40,

@@ -153,7 +153,7 @@ def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
 
     from acesel_ros.cli.map import main as map_main
     from acesel_ros.core.mapcheck import check_map
-    from acesel_ros.data.synthetic import generate_scene
+    from acesel_lab.scenes.synthetic import generate_scene
 
     scene = generate_scene(tmp_path / "s", seed=4, n_train=8, n_test=1, height=120)
     out = tmp_path / "m.acesel"

@@ -1,12 +1,13 @@
-"""scripts/head_vs_lookup.py: the head and the lookup scored on the same query cells, split into
-edge and other cells. Checked with an oracle head (the cells' true points), a head that says
-the origin for every cell, and queries placed exactly at mapping poses."""
+"""acesel_lab.diagnostics.head_vs_lookup: the head and the lookup scored on the same query
+cells, split into edge and other cells. Checked with an oracle head (the cells' true points), a
+head that says the origin for every cell, and queries placed exactly at mapping poses."""
 from __future__ import annotations
 
 import torch
 
+from acesel_lab.diagnostics import head_vs_lookup as hv
 from acesel_ros.core.encoder import FastEncoder
-from script_modules import identical_views_scene, load_script
+from scene_fixtures import identical_views_scene
 
 
 class _ListHead:
@@ -20,7 +21,6 @@ class _ListHead:
 
 
 def test_head_and_lookup_scores_the_same_cells():
-    hv = load_script("head_vs_lookup")
     torch.manual_seed(0)
     same = identical_views_scene()
     with torch.no_grad():

@@ -22,7 +22,7 @@ from acesel_ros.core.config import preset  # noqa: E402
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.geometry import pose_error  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
-from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 
 # a random encoder does not localize (metres off), so this needs the shipped one
 needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(

@@ -71,7 +71,7 @@ def good(tmp_path_factory, enc):
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    from acesel_ros.data.synthetic import generate_scene
+    from acesel_lab.scenes.synthetic import generate_scene
     return generate_scene(tmp_path_factory.mktemp("scene") / "s", seed=3, n_train=2, n_test=1,
                           height=HEIGHT)
 

@@ -11,12 +11,12 @@ import pytest
 import torch
 from PIL import Image
 
-from acesel_ros.cli import pretrain
+from acesel_lab import pretrain
+from acesel_lab.scenes import texture_packages as tp
+from acesel_lab.scenes import textures
+from acesel_lab.scenes.pairs import correspondences, render_view_set
 from acesel_ros.core.encoder import FastEncoder, load_encoder, save_encoder
 from acesel_ros.core.mapfile import load_tensors
-from acesel_ros.data import texture_packages as tp
-from acesel_ros.data import textures
-from acesel_ros.data.pairs import correspondences, render_view_set
 
 
 def _world(K, T, px, depth):

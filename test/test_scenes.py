@@ -1,4 +1,4 @@
-"""Scene families for the sampling ablation (acesel_ros.data.scenes): determinism, ACE layout,
+"""Scene families for the sampling ablation (acesel_lab.scenes.families): determinism, ACE layout,
 rigid poses, depth against an independent ray cast of the known geometry, and what each
 family is for (plain walls, sky, a large extent, lighting change and occluders)."""
 from __future__ import annotations
@@ -9,8 +9,8 @@ import pytest
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.geometry import is_rigid
 from acesel_ros.data.ace_layout import read_ace_folder
-from acesel_ros.data.scenes import (FAMILIES, build_family, generate_family, query_conditions,
-                                    render_family, render_view)
+from acesel_lab.scenes.families import (FAMILIES, build_family, generate_family, query_conditions,
+                                        render_family, render_view)
 
 H = 36  # tiny images: 36 x 48
 SMALL = dict(n_train=4, n_test=3, height=H)
@@ -201,7 +201,7 @@ def test_query_conditions_split_lighting_from_occluders():
 @pytest.mark.parametrize("name", sorted(FAMILIES))
 def test_mapping_frames_do_not_depend_on_the_query_count(name):
     """A map trained on a family's frames can be evaluated on more queries of the same room
-    (scripts/lighting_occluders_split.py --queries): room and mapping poses are drawn first."""
+    (`acesel_lab.diagnostics.lighting_occluders_split --queries`): room and mapping poses are drawn first."""
     a = build_family(name, seed=3, n_train=4, n_test=3, height=H)
     b = build_family(name, seed=3, n_train=4, n_test=9, height=H)
     assert len(b.test) == 9 and len(a.quads) == len(b.quads)

@@ -3,7 +3,8 @@
 Dropping the last reference to a model frees its tensors, but glibc keeps freed heap pages in
 its per-thread arenas; a node whose transitions run on executor pool threads then grows by
 about one model per arena over repeated configure/cleanup cycles although nothing is alive
-(measured with scripts/node_lifecycle_rss.py). `malloc_trim(0)` hands the free pages back.
+(measured with `python -m acesel_lab.diagnostics.node_lifecycle_rss`). `malloc_trim(0)` hands
+the free pages back.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """RANSAC PnP over dense 2D-3D correspondences, with LM refinement and a pose covariance.
 
-`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (SPEC §1) of the camera
-that sees world points `pts3d` at pixels `pts2d`. Steps:
+`solve_pose(pts2d, pts3d, K, config)` returns the camera-to-world pose (4x4, metres, OpenCV
+camera axes) of the camera that sees world points `pts3d` at pixels `pts2d`. Steps:
 
 1. drop rows with a non-finite value; fewer than `max(4, min_inliers)` left -> ok=False;
 2. RANSAC with a P3P-type minimal solver on at most `max_points` rows drawn at random.
@@ -22,7 +22,7 @@ of samples (poselib honours it; OpenCV has no minimum) and sampling stops adapti
 `confidence` is reached or `max_iterations` samples were drawn. RANSAC scores hypotheses on a
 random subset of `max_points` rows (cost per sample scales with it); the final refinement and
 inlier count use all rows, so accuracy does not depend on it. Defaults were chosen by
-measurement: docs/solver.md, scripts/bench_solver.py.
+measurement: docs/solver.md, `python -m acesel_lab.diagnostics.bench_solver`.
 """
 from __future__ import annotations
 
@@ -97,7 +97,9 @@ def reprojection_residuals(R_wc: np.ndarray, t_wc: np.ndarray, pts2d: np.ndarray
     return p[:, :2] / zs[:, None] - pts2d, z
 
 
-def _inliers(R_wc, t_wc, pts2d, pts3d, K, threshold: float) -> np.ndarray:
+def inlier_mask(R_wc, t_wc, pts2d, pts3d, K, threshold: float) -> np.ndarray:
+    """Rows whose point lies in front of the camera (world-to-camera R_wc, t_wc) and
+    reprojects within `threshold` pixels of its pixel."""
     r, z = reprojection_residuals(R_wc, t_wc, pts2d, pts3d, K)
     return (z > 0) & (np.einsum("ij,ij->i", r, r) < threshold * threshold)
 
@@ -238,14 +240,14 @@ def solve_pose(pts2d: np.ndarray, pts3d: np.ndarray, K: np.ndarray,
     if Rt is None:
         return _fail(n)
     R, t = Rt
-    inl = _inliers(R, t, p2, p3, K, cfg.threshold_px)
+    inl = inlier_mask(R, t, p2, p3, K, cfg.threshold_px)
     for _ in range(cfg.refine_rounds if cfg.refine else 0):
         if inl.sum() < 4:
             break
         rvec, tvec = cv2.solvePnPRefineLM(p3[inl], p2[inl], K, None,
                                           cv2.Rodrigues(R)[0], t.reshape(3, 1).copy())
         R2, t2 = _to_Rt(rvec, tvec)
-        inl2 = _inliers(R2, t2, p2, p3, K, cfg.threshold_px)
+        inl2 = inlier_mask(R2, t2, p2, p3, K, cfg.threshold_px)
         if inl2.sum() < 0.95 * inl.sum():  # LM went astray: keep the RANSAC pose
             break
         changed = not np.array_equal(inl2, inl)

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Benchmark the PnP solver backends on synthetic dense correspondence sets.
 
 A camera (640x480, f=525, like 7-Scenes) sees an 80x60 grid of pixels (4800 rows, one per 8x8
@@ -9,7 +8,7 @@ median rotation / translation error of the ok solves, inliers found / true (true
 correct 3-D point), median CPU ms (process time: robust to other load on the machine) and median
 wall ms per solve. All backends run on the same problems, interleaved.
 
-    python scripts/bench_solver.py [--trials 40] [--set max_points=1024 --set ...]
+    python -m acesel_lab.diagnostics.bench_solver [--trials 40] [--set max_points=1024 --set ...]
 """
 from __future__ import annotations
 
@@ -17,13 +16,12 @@ import argparse
 import dataclasses
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.geometry import invert, pose_error  # noqa: E402
-from acesel_ros.core.solver import SolverConfig, solve_pose  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.solver import SolverConfig, solve_pose
 
 K = np.array([[525.0, 0, 319.5], [0, 525.0, 239.5], [0, 0, 1]])
 
@@ -82,7 +80,7 @@ def run(cfgs: dict, outlier_ratio: float, noise_px: float, trials: int, seed: in
     return out
 
 
-def main(argv=None) -> int:
+def _main(argv) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--backends", default="poselib,opencv,opencv-ransac")
@@ -116,5 +114,9 @@ def main(argv=None) -> int:
     return 0
 
 
+def main(argv=None) -> int:
+    return run_main("bench_solver", _main, argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """How view-consistent are an encoder's features under the benchmark's query conditions?
 
 For every query of a scene family (held-out textures, rendered at the mapping height), take
@@ -16,10 +15,10 @@ With `--scene-wide` a query cell is looked up instead among the cells of *all* m
 feature for the whole scene, so a pattern repeated elsewhere in the room (the same texture on
 two walls) counts against the encoder here, where the per-frame probe cannot see it.
 
-`lighting_occluders` is probed four ways (`scenes.query_conditions`: as benchmarked, no
-occluders, mapping lighting, neither), like scripts/lighting_occluders_split.py.
+`lighting_occluders` is probed four ways (`families.query_conditions`: as benchmarked, no
+occluders, mapping lighting, neither), like `acesel_lab.diagnostics.lighting_occluders_split`.
 
-    python scripts/encoder_probe.py --encoders A.safetensors,B.safetensors \
+    python -m acesel_lab.diagnostics.encoder_probe --encoders A.safetensors,B.safetensors \
         [--families room_plain,lighting_occluders] [--scene-seed 7] [--height 360] \
         [--scene-wide [--stride 2] [--radius 0.1]]
 """
@@ -32,12 +31,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.cli.pretrain import nn_match_accuracy  # noqa: E402
-from acesel_ros.core.encoder import feature_centres, load_encoder, normalise_grey  # noqa: E402
-from acesel_ros.core.prepared import backproject  # noqa: E402
-from acesel_ros.data.pairs import correspondences  # noqa: E402
-from acesel_ros.data.scenes import build_family, query_conditions, render_view  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.encoder import feature_centres, load_encoder, normalise_grey
+from acesel_ros.core.prepared import backproject
+
+from ..pretrain import nn_match_accuracy
+from ..scenes.families import build_family, query_conditions, render_view
+from ..scenes.pairs import correspondences
 
 
 def nearest_mapping(scene, T) -> int:
@@ -142,7 +142,7 @@ def scene_probe(model, scene, bank, radius: float = 0.1, n_points: int = 400,
     return 100.0 * right / max(1, total), total
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--encoders", required=True, help="comma-separated weight files")
     p.add_argument("--families", default="room_plain,lighting_occluders")
@@ -153,7 +153,7 @@ def main() -> int:
                    help="look each query cell up among all mapping frames' cells (see above)")
     p.add_argument("--stride", type=int, default=2, help="--scene-wide: every n-th mapping frame")
     p.add_argument("--radius", type=float, default=0.1, help="--scene-wide: right within this (m)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     torch.set_grad_enabled(False)
     encoders = [(Path(e).name, load_encoder(e)[0]) for e in args.encoders.split(",")]
     print("| scene | query condition | " + " | ".join(n for n, _ in encoders) + " |")
@@ -172,6 +172,10 @@ def main() -> int:
             print(f"| {fam} | {name} | " + " | ".join(f"{a:.1f} % of {n}" for a, n in cells) + " |",
                   flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("encoder_probe", _main, argv)
 
 
 if __name__ == "__main__":

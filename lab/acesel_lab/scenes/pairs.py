@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from acesel_ros.core.atomic import atomic_path
+
 from .render import render
 from .synthetic import RoomSpec, build_room, default_K, look_pose, random_lighting
 
@@ -42,10 +44,8 @@ def load_or_render(cache: Path, seed: int, n_views: int, height: int, width: int
         with np.load(f) as z:
             return {k: z[k] for k in z.files}
     data = render_view_set(seed, n_views, height, width, pool)
-    f.parent.mkdir(parents=True, exist_ok=True)
-    tmp = f.with_suffix(".tmp.npz")
-    np.savez(tmp, **data)
-    tmp.replace(f)
+    with atomic_path(f) as tmp:  # the temporary keeps the .npz suffix, so np.savez adds none
+        np.savez(tmp, **data)
     return data
 
 

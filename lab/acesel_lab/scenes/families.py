@@ -1,7 +1,8 @@
 """Scene families for the sampling ablation: generated scenes that stress what the paper's
 sampling is about (textureless walls, outdoor façades, large areas, lighting change and
-moving occluders). Each is deterministic from its seed and written in ACE layout (SPEC §2)
-with exact depth (`depth/*.npy`), by the ray caster of render.py.
+moving occluders). Each is deterministic from its seed and written in ACE layout (train/ and
+test/ with rgb/, poses/, calibration/) with exact depth (`depth/*.npy`), by the ray caster of
+render.py.
 
     room_plain          indoor room, walls mostly plain, a few textured boxes and posters
     facade              street walk along a textured building front; ground; sky (no surface)
@@ -15,7 +16,6 @@ painted with a smooth featureless gradient.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -23,8 +23,10 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from ..core.errors import InputError
-from ..core.frames import Frame
+from acesel_ros.core.atomic import write_text_atomic
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.frames import Frame
+
 from .render import Lighting, Quad, render
 from .synthetic import RoomSpec, default_K, look_pose, random_lighting, room_and_loops
 from .textures import procedural, texture
@@ -372,7 +374,7 @@ def generate_family(name: str, out_dir, seed: int = 0, n_train: int | None = Non
                     n_test: int | None = None, height: int = 480) -> Path:
     """Write one family instance as SCENE/train and SCENE/test (ACE layout with depth), plus
     SCENE/scene.json (family, seed, sizes, extent) written last; returns SCENE."""
-    from .ace_layout import write_ace_folder
+    from acesel_ros.data.ace_layout import write_ace_folder
 
     scene = build_family(name, seed, n_train, n_test, height)
     train, test = render_family(scene)
@@ -382,7 +384,5 @@ def generate_family(name: str, out_dir, seed: int = 0, n_train: int | None = Non
     meta = {"family": name, "seed": seed, "n_train": len(train), "n_test": len(test), "height": scene.height,
             "width": scene.width, "extent_m": round(scene.extent_m(), 2), "quads": len(scene.quads),
             "description": FAMILIES[name].description, **scene.info}
-    tmp = out / ".scene.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, out / "scene.json")
+    write_text_atomic(out / "scene.json", json.dumps(meta, indent=1) + "\n")
     return out

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Benchmark the `localizer` node over DDS (not a test).
 
 Starts the real node (`python -m acesel_ros.ros.localizer_node`) in its own process and ROS
@@ -10,8 +9,8 @@ ACE-layout folder, resized, K scaled) with camera info, and measures:
     growth over a long run (--duration, default 10 min) is visible.
 Ends with one JSON line of the summary.
 
-    python scripts/bench_node.py --synthetic --duration 30          # trains a tiny map first
-    python scripts/bench_node.py --map scene.acesel --scene SCENE/test --duration 600
+    python -m acesel_lab.diagnostics.bench_node --synthetic --duration 30          # trains a tiny map first
+    python -m acesel_lab.diagnostics.bench_node --map scene.acesel --scene SCENE/test --duration 600
 """
 from __future__ import annotations
 
@@ -30,8 +29,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import acesel_ros
+from acesel_ros.cli.common import run_main
+
+# the node runs on the acesel_ros this process imports (a checkout or an install)
+PRODUCT_PATH = str(Path(acesel_ros.__file__).resolve().parents[1])
 
 
 def parse_args(argv=None):
@@ -64,7 +66,9 @@ def synthetic_map(tmp: Path):
     from acesel_ros.core.config import preset
     from acesel_ros.core.trainer import train_map
     from acesel_ros.data.ace_layout import read_ace_folder
-    from acesel_ros.data.synthetic import generate_scene
+
+    from ..scenes.synthetic import generate_scene
+
     scene = generate_scene(tmp / "scene", seed=3, n_train=40, n_test=8, height=240)
     out = tmp / "scene.acesel"
     print("training a small synthetic map ...", flush=True)
@@ -102,7 +106,7 @@ def pct(xs, q):
     return float(np.percentile(xs, q)) if xs else float("nan")
 
 
-def main(argv=None) -> int:
+def _main(argv) -> int:
     a = parse_args(argv)
     tmpdir = tempfile.TemporaryDirectory(prefix="acesel_bench_")
     tmp = Path(tmpdir.name)
@@ -113,7 +117,7 @@ def main(argv=None) -> int:
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_STATIC_PEERS="")
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(tmp / "ros_log"),
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+               PYTHONPATH=os.pathsep.join([PRODUCT_PATH, os.environ.get("PYTHONPATH", "")]))
     ns = f"/bench{os.getpid()}"
     cmd = [sys.executable, "-m", "acesel_ros.ros.localizer_node", "--ros-args",
            "-r", f"__ns:={ns}", "-p", f"map_path:={map_path}", "-p", f"device:={a.device}",
@@ -124,7 +128,7 @@ def main(argv=None) -> int:
         cmd += ["-p", f"encoder_path:={a.encoder}"]
     if a.image_height is not None:
         cmd += ["-p", f"image_height:={a.image_height}"]
-    node = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+    node = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     log = []
     threading.Thread(target=lambda: [log.append(ln.rstrip()) for ln in node.stdout],
@@ -269,6 +273,10 @@ def main(argv=None) -> int:
         rclpy.try_shutdown(context=ctx)
         tmpdir.cleanup()
     return rc
+
+
+def main(argv=None) -> int:
+    return run_main("bench_node", _main, argv)
 
 
 if __name__ == "__main__":

@@ -9,12 +9,12 @@ Nothing is downloaded; no GPU is needed.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
 
-from .common import run_main
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.atomic import atomic_dir
 
 
 def build_parser():
@@ -30,20 +30,19 @@ def build_parser():
 
 
 def _main(argv) -> int:
-    from . import evaluate, map as map_cli
-    from ..data.synthetic import generate_scene
+    from acesel_ros.cli import evaluate, map as map_cli
+
+    from .scenes.synthetic import generate_scene
 
     args = build_parser().parse_args(argv)
     out = Path(args.out)
     scene = out / "scene"
     t0 = time.time()
     if not (scene / "train").is_dir():
-        tmp = out / "scene.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
         print(f"[1/3] rendering a synthetic room: {args.train} mapping + {args.test} query images "
               f"at {args.height} px ...")
-        generate_scene(tmp, seed=args.seed, n_train=args.train, n_test=args.test, height=args.height)
-        tmp.replace(scene)
+        with atomic_dir(scene, replace=True) as tmp:  # an interrupted render leaves no scene
+            generate_scene(tmp, seed=args.seed, n_train=args.train, n_test=args.test, height=args.height)
     else:
         print(f"[1/3] reusing the scene in {scene}")
     map_path = out / "scene.acesel"

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Which hurts on the `lighting_occluders` family, the lighting change or the occluders?
 
 Evaluates one map of that family (as `acesel-bench` made it) on its queries re-rendered four
@@ -15,7 +14,7 @@ at least that many inliers), with the count of reported poses that are more than
 `--model-height H` encodes the queries at H px instead of the map's own height (the localizer's
 `image_height`), to measure what a finer query grid buys.
 
-    python scripts/lighting_occluders_split.py MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
+    python -m acesel_lab.diagnostics.lighting_occluders_split MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
                                                [--queries N] [--family lighting_occluders] [--gates 30,50]
                                                [--model-height 480]
 """
@@ -24,18 +23,18 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.cli.evaluate import evaluate  # noqa: E402
-from acesel_ros.core.localizer import Localizer  # noqa: E402
-from acesel_ros.core.solver import SolverConfig  # noqa: E402
-from acesel_ros.data.scenes import build_family, query_conditions, render_family  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.cli.evaluate import evaluate
+from acesel_ros.core.localizer import Localizer
+from acesel_ros.core.solver import SolverConfig
+
+from ..scenes.families import build_family, query_conditions, render_family
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("map")
     p.add_argument("--encoder", default=None)
@@ -46,7 +45,7 @@ def main() -> int:
     p.add_argument("--gates", default="", help="also report these inlier gates, e.g. 30,50")
     p.add_argument("--model-height", type=int, default=None,
                    help="encode queries at this height (default: the map's)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     args.gates = [int(g) for g in args.gates.split(",") if g]
     scene = build_family(args.family, seed=args.scene_seed, n_test=args.queries, height=args.height)
     # solve with a gate of 4 inliers and apply the real gate afterwards: the gate only decides
@@ -70,6 +69,10 @@ def main() -> int:
                   f"{pct(0.10, 10):.1f} %, median {100 * np.median(t):.1f} cm / {np.median(r):.2f}°, "
                   f"reported but > 50 cm or 10° off: {wrong}", flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("lighting_occluders_split", _main, argv)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Why do a map's queries fail: too few right coordinates, or the solver?
 
 For each query of a family (under every query condition) it runs the map's head once and counts
@@ -10,7 +9,7 @@ true-pose inlier count of the failed and the successful queries, and for the nea
 inliers (at 10 px) of the estimated pose against the true one: equal counts mean the predictions
 themselves are off, which no solver setting repairs.
 
-    python scripts/query_inliers.py MAP [--encoder WEIGHTS] [--family lighting_occluders]
+    python -m acesel_lab.diagnostics.query_inliers MAP [--encoder WEIGHTS] [--family lighting_occluders]
                                     [--queries 150] [--thresholds 5,7,15]
 """
 from __future__ import annotations
@@ -18,26 +17,26 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.frames import resize_to_height, to_grey  # noqa: E402
-from acesel_ros.core.geometry import invert, pose_error  # noqa: E402
-from acesel_ros.core.localizer import Localizer  # noqa: E402
-from acesel_ros.core.solver import _inliers, solve_pose  # noqa: E402
-from acesel_ros.data.scenes import build_family, query_conditions, render_family  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.frames import resize_to_height, to_grey
+from acesel_ros.core.geometry import invert, pose_error
+from acesel_ros.core.localizer import Localizer
+from acesel_ros.core.solver import inlier_mask, solve_pose
+
+from ..scenes.families import build_family, query_conditions, render_family
 
 
 def inlier_count(c2w: np.ndarray, pix: np.ndarray, xyz: np.ndarray, K: np.ndarray,
                  threshold_px: float = 10.0) -> int:
     """Cells in front of the camera c2w whose coordinate reprojects within the threshold."""
     w2c = invert(c2w)
-    return int(_inliers(w2c[:3, :3], w2c[:3, 3], pix, xyz, K, threshold_px).sum())
+    return int(inlier_mask(w2c[:3, :3], w2c[:3, 3], pix, xyz, K, threshold_px).sum())
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("map")
     p.add_argument("--encoder", default=None)
@@ -46,7 +45,7 @@ def main() -> int:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--queries", type=int, default=150)
     p.add_argument("--thresholds", default="5,7,15", help="inlier thresholds (px) besides the default")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
     base = loc.solver
     solvers = {f"{base.threshold_px:g} px (default)": base}
@@ -83,6 +82,10 @@ def main() -> int:
               + (f"; near misses: estimated pose {np.median(a[near, 2]):.0f} against true pose "
                  f"{np.median(true_inl[near]):.0f}" if near.any() else ""), flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("query_inliers", _main, argv)
 
 
 if __name__ == "__main__":

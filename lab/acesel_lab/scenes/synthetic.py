@@ -1,5 +1,6 @@
 """Synthetic scenes: textured rooms with boxes and posters, rendered with exact depth,
-poses and intrinsics, and written in ACE layout (SPEC §2) for mapping and evaluation.
+poses and intrinsics, and written in ACE layout (train/ and test/ with rgb/, poses/,
+calibration/ and depth/) for mapping and evaluation.
 
 World frame: z up, metres. Cameras: OpenCV axes (x right, y down, z forward).
 """
@@ -10,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.frames import Frame
-from ..core.geometry import intrinsics, make_pose
+from acesel_ros.core.frames import Frame
+from acesel_ros.core.geometry import intrinsics, make_pose
+
 from .render import Lighting, Quad, render
 from .textures import texture
 
@@ -163,7 +165,7 @@ def generate_scene(out_dir, seed: int = 0, n_train: int = 80, n_test: int = 20, 
     queries are new viewpoints of mapped surfaces. `lighting_change` > 0 perturbs the
     queries' lighting by that strength.
     """
-    from .ace_layout import write_ace_folder
+    from acesel_ros.data.ace_layout import write_ace_folder
 
     rng = np.random.default_rng(seed)
     spec = spec or RoomSpec()

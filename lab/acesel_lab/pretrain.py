@@ -26,10 +26,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..core.encoder import FastEncoder, feature_centres, normalise_grey, resolve_device, save_encoder
-from ..core.errors import InputError
-from ..core.plots import save_figure
-from ..data.pairs import correspondences, load_or_render, photometric_augment
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.atomic import atomic_path
+from acesel_ros.core.encoder import FastEncoder, feature_centres, normalise_grey, resolve_device, save_encoder
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.plots import save_figure
+
+from .scenes.pairs import correspondences, load_or_render, photometric_augment
 
 VAL_SEED0 = 100_000
 
@@ -159,7 +162,7 @@ def plot_curve(log_path: Path, png: Path):
     ax[0].legend()
     ax[1].plot(step, [float(r["acc"]) for r in rows], label="train")
     ax[1].plot(step, [float(r["val_acc"]) for r in rows], label="held-out rooms")
-    ax[1].set_title(f"top-1 match accuracy (1 of ~N points)")
+    ax[1].set_title("top-1 match accuracy (1 of ~N points)")
     ax[1].legend()
     for a in ax:
         a.set_xlabel("step")
@@ -177,13 +180,12 @@ def card(args, step: int, t0: float) -> dict:
             "init": Path(args.init).name if args.init else "random", "rooms": args.scenes}
 
 
+def _main(argv) -> int:
+    return run(parse_args(argv))
+
+
 def main(argv=None) -> int:
-    try:
-        args = parse_args(argv)
-        return run(args)
-    except InputError as e:
-        print(f"acesel-pretrain: error: {e}", file=sys.stderr)
-        return 2
+    return run_main("acesel-pretrain", _main, argv)
 
 
 def run(args) -> int:
@@ -198,7 +200,7 @@ def run(args) -> int:
     torch.manual_seed(args.seed)
     pool = "pretrain" if args.textures == "skimage" else "packages"
     if pool == "packages":
-        from ..data.texture_packages import PACKAGES, available
+        from .scenes.texture_packages import PACKAGES, available
 
         if not available():
             raise InputError("--textures packages: no images found under /usr/share/backgrounds, "
@@ -208,7 +210,7 @@ def run(args) -> int:
     model = FastEncoder().to(device)
     ckpt = out / "ckpt.pt"
     if args.init and not ckpt.is_file():
-        from ..core.encoder import load_encoder
+        from acesel_ros.core.encoder import load_encoder
 
         init = load_encoder(args.init, "cpu")[0]
         if not isinstance(init, FastEncoder):
@@ -281,10 +283,9 @@ def run(args) -> int:
                              f"{(time.time() - t0) / 60:.2f}"])
             logf.flush()
             run_loss, run_acc = [], []
-            tmp = ckpt.with_suffix(".tmp")
-            torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step,
-                        "wall": time.time() - t0}, tmp)
-            tmp.replace(ckpt)
+            with atomic_path(ckpt) as tmp:
+                torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step,
+                            "wall": time.time() - t0}, tmp)
             save_encoder(model.cpu(), out / "encoder_latest.safetensors", card(args, step, t0))
             model.to(device)
             plot_curve(log_path, out / "curve.png")

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Sequence gating on a real map (not a test): the query frames of a scene, played in order
 through core/gating.py with the real localizer, gate off and on.
 
@@ -7,8 +6,8 @@ low-inlier poses are there to judge); the results are then replayed through each
 A published pose is wrong when it is more than --wrong-m metres or --wrong-deg degrees from the
 frame's true pose; recall = correct published poses / frames. Frames get stamps --dt apart.
 
-    python scripts/gate_lab.py --map scene.acesel --scene SCENE
-    python scripts/gate_lab.py --build /tmp/gatelab      # small generated room + map first
+    python -m acesel_lab.diagnostics.gate_lab --map scene.acesel --scene SCENE
+    python -m acesel_lab.diagnostics.gate_lab --build /tmp/gatelab      # small generated room + map first
 
 Ends with one JSON line of the results.
 """
@@ -22,17 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from acesel_ros.core.gating import GateConfig, SequenceGate  # noqa: E402
-from acesel_ros.core.geometry import pose_error  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.gating import GateConfig, SequenceGate
+from acesel_ros.core.geometry import pose_error
 
 
 def build(out: Path, n_test: int) -> tuple[Path, Path]:
     from acesel_ros.core import trainer
     from acesel_ros.core.config import preset
     from acesel_ros.data.ace_layout import read_ace_folder
-    from acesel_ros.data.synthetic import generate_scene
+
+    from ..scenes.synthetic import generate_scene
 
     scene = out / "scene"
     map_path = out / "scene.acesel"
@@ -74,7 +73,7 @@ def replay(rows, cfg: GateConfig, dt: float, wrong_m: float, wrong_deg: float) -
             "counts": dict(gate.counts)}
 
 
-def main(argv=None) -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--map")
     p.add_argument("--scene")
@@ -124,6 +123,10 @@ def main(argv=None) -> int:
         "dt": args.dt, "wrong_m": args.wrong_m, "wrong_deg": args.wrong_deg},
         "results": results}))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("gate_lab", _main, argv)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,6 @@
-#!/usr/bin/env python3
 """Head training recipes compared at equal training time on one cached buffer.
 
-    python scripts/head_recipes.py --scene SCENE --seconds 170 \
+    python -m acesel_lab.diagnostics.head_recipes --scene SCENE --seconds 170 \
         --recipe wide:head_width=512 --recipe narrow:head_width=256,whiten_dims=128 [--out CSV]
         --recipe fixed:head_width=256,its=2700     # a fixed iteration count instead of --seconds
 
@@ -16,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 import time
 from pathlib import Path
 
@@ -23,8 +23,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from acesel_ros.cli.common import settings
-from acesel_ros.core.attention import SpatialAttention
+from acesel_ros.cli.common import run_main, settings
 from acesel_ros.core.buffer import Buffer, encode, fill_buffer
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import feature_centres, load_encoder
@@ -67,7 +66,7 @@ def score(head, queries, solver) -> dict:
             "med_cm": float(np.median(tr) * 100), "med_deg": float(np.median(rot))}
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", required=True)
     p.add_argument("--base", default="cpu_wide", help="preset of the buffer and of every recipe")
@@ -77,7 +76,7 @@ def main() -> int:
     p.add_argument("--cache", default="runs/head_cache")
     p.add_argument("--out", default=None, help="CSV of the rows (appended)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device("cpu")
@@ -130,5 +129,9 @@ def main() -> int:
     return 0
 
 
+def main(argv=None) -> int:
+    return run_main("head_recipes", _main, argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

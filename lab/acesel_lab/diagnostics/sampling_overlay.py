@@ -1,9 +1,8 @@
-#!/usr/bin/env python3
 """Draw the sampling overlay (which cells random / attention / edge / attention_edge would put
 in the buffer) for a map that is already trained, with the attention network stored in it,
 on mapping images of its scene: a plain, a typical and a textured view (by edge density).
 
-    python scripts/sampling_overlay.py MAP SCENE [--encoder WEIGHTS] [--out overlay.png]
+    python -m acesel_lab.diagnostics.sampling_overlay MAP SCENE [--encoder WEIGHTS] [--out overlay.png]
 
 Used for the overlays of docs/benchmarks.md (sampling ablation): no retraining, the exact
 attention the benchmark run used.
@@ -12,26 +11,25 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.config import SamplingConfig  # noqa: E402
-from acesel_ros.core.encoder import load_encoder  # noqa: E402
-from acesel_ros.core.mapcheck import check_map  # noqa: E402
-from acesel_ros.core.maplayout import build_attention  # noqa: E402
-from acesel_ros.core.plots import sampling_overlays  # noqa: E402
-from acesel_ros.core.prepared import prepare  # noqa: E402
-from acesel_ros.core.trainer import overlay_frames  # noqa: E402
-from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.config import SamplingConfig
+from acesel_ros.core.encoder import load_encoder
+from acesel_ros.core.mapcheck import check_map
+from acesel_ros.core.maplayout import build_attention
+from acesel_ros.core.plots import sampling_overlays
+from acesel_ros.core.prepared import prepare
+from acesel_ros.core.trainer import overlay_frames
+from acesel_ros.data.ace_layout import read_ace_folder
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("map")
     p.add_argument("scene", help="ACE-layout scene folder (its train/ split is drawn)")
     p.add_argument("--encoder", default=None)
     p.add_argument("--out", default="sampling_overlay.png")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     encoder, sha = load_encoder(args.encoder, "cpu")
     checked = check_map(args.map, sha)
     att = build_attention(checked.tensors)
@@ -43,6 +41,10 @@ def main() -> int:
     sampling_overlays(picks, encoder, att, conf, "cpu", args.out)
     print(f"wrote {args.out} ({len(picks)} images; attention {'from the map' if att else 'none in map'})")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("sampling_overlay", _main, argv)
 
 
 if __name__ == "__main__":

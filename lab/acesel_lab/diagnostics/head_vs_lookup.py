@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """The map's head against a nearest-neighbour lookup in the same features, on the same query cells.
 
 For each query of a family (re-rendered under every query condition) it takes up to `--points`
@@ -6,32 +5,30 @@ depth-valid cells whose surface point was mapped (some cell of every `--stride`-
 lies within `--radius` of it) and asks two predictors for the cell's scene coordinate:
 - the head of MAP, on the query's encoder features (what the localizer does);
 - the lookup: the world point of the most similar cell (cosine) among all cells of those mapping
-  frames, with the same encoder (scripts/encoder_probe.py --scene-wide; no head, no training).
+  frames, with the same encoder (`acesel_lab.diagnostics.encoder_probe --scene-wide`; no head, no training).
 A prediction is right within `--radius` (10 cm) of the cell's true point. Cells are split into
 edge cells (a Canny edge in their 8x8 block, the `edge` strategy's cells) and the rest, because
 the default sampler trains the head on edge cells only. If the lookup is right far more often than
 the head, the features hold the answer and the head does not recover it.
 
-    python scripts/head_vs_lookup.py MAP [--encoder WEIGHTS] [--family lighting_occluders]
+    python -m acesel_lab.diagnostics.head_vs_lookup MAP [--encoder WEIGHTS] [--family lighting_occluders]
                                      [--queries 30] [--points 400] [--stride 2] [--radius 0.1]
 """
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
-import encoder_probe as probe  # noqa: E402
-from acesel_ros.core.config import SamplingConfig  # noqa: E402
-from acesel_ros.core.encoder import normalise_grey  # noqa: E402
-from acesel_ros.core.sampling import canny_pixels, edge_cells  # noqa: E402
-from acesel_ros.data.scenes import build_family, query_conditions  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.config import SamplingConfig
+from acesel_ros.core.encoder import normalise_grey
+from acesel_ros.core.sampling import canny_pixels, edge_cells
+
+from ..scenes.families import build_family, query_conditions
+from . import encoder_probe as probe
 
 KINDS = ("all", "edge", "other")
 
@@ -67,7 +64,7 @@ def head_and_lookup(model, head, scene, bank, radius: float = 0.1, n_points: int
     return {k: tuple(v) for k, v in out.items()}
 
 
-def main() -> int:
+def _main(argv) -> int:
     from acesel_ros.core.localizer import Localizer
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -79,7 +76,7 @@ def main() -> int:
     p.add_argument("--points", type=int, default=400, help="cells per query")
     p.add_argument("--stride", type=int, default=2, help="every n-th mapping frame in the lookup bank")
     p.add_argument("--radius", type=float, default=0.1, help="right within this (m)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     torch.set_grad_enabled(False)
     loc = Localizer(args.map, encoder_path=args.encoder, device="cpu")
     if len(loc.heads) != 1:
@@ -97,6 +94,10 @@ def main() -> int:
               f"{pct['edge'][0]:.1f} / {pct['edge'][1]:.1f} % of {r['edge'][0]} | "
               f"{pct['other'][0]:.1f} / {pct['other'][1]:.1f} % of {r['other'][0]} |", flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("head_vs_lookup", _main, argv)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,8 @@
-#!/usr/bin/env python3
 """What a wider regression head costs on this machine: training time per iteration, and the
 query time of finished maps.
 
-    python scripts/bench_head.py --widths 256,512 [--threads 1] [--iterations 60]
-    python scripts/bench_head.py --maps A.acesel,B.acesel --scene SCENE [--queries 12] [--threads 2]
+    python -m acesel_lab.diagnostics.bench_head --widths 256,512 [--threads 1] [--iterations 60]
+    python -m acesel_lab.diagnostics.bench_head --maps A.acesel,B.acesel --scene SCENE [--queries 12] [--threads 2]
 
 Training: the mapping trainer's `train_head` on random features shaped like a `cpu_long`
 buffer (900 000 x 512, batch 5120), after an untimed 10-iteration run. Queries: median
@@ -20,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.buffer import Buffer  # noqa: E402
-from acesel_ros.core.config import preset  # noqa: E402
-from acesel_ros.core.prepared import PreparedFrame  # noqa: E402
-from acesel_ros.core.trainer import train_head  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.buffer import Buffer
+from acesel_ros.core.config import preset
+from acesel_ros.core.prepared import PreparedFrame
+from acesel_ros.core.trainer import train_head
 
 
 def train_ms(width: int, iterations: int, n: int = 900_000, frames: int = 120) -> float:
@@ -62,7 +61,7 @@ def query_ms(map_path: str, scene: str, queries: int):
     return float(np.median(times)), {k: float(np.median([s[k] for s in stages])) for k in stages[0]}
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--widths", default=None, help="comma list of head widths to time in training")
     p.add_argument("--iterations", type=int, default=60)
@@ -70,7 +69,7 @@ def main() -> int:
     p.add_argument("--scene", default=None)
     p.add_argument("--queries", type=int, default=12)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"torch threads: {torch.get_num_threads()}")
@@ -83,6 +82,10 @@ def main() -> int:
         print(f"query  {Path(m).name}: median {med:.1f} ms (" +
               ", ".join(f"{k} {v:.1f}" for k, v in st.items()) + ")")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("bench_head", _main, argv)
 
 
 if __name__ == "__main__":

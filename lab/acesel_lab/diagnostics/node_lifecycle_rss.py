@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Memory over repeated configure/cleanup cycles of the managed `localizer` node (not a test).
 
 Starts the real node (`python -m acesel_ros.ros.localizer_node`, autostart false, CPU) in its
@@ -9,8 +8,8 @@ resident memory (VmRSS from /proc) after each transition. Without --map it write
 freshly initialised heads of the given layout (load/free cost is that of a trained map of the
 same layout; it would not localize anything). Ends with one JSON line of the summary.
 
-    python scripts/node_lifecycle_rss.py                      # 20 cycles, 1 head of width 512
-    python scripts/node_lifecycle_rss.py --map scene.acesel --cycles 50 --activate
+    python -m acesel_lab.diagnostics.node_lifecycle_rss                      # 20 cycles, 1 head of width 512
+    python -m acesel_lab.diagnostics.node_lifecycle_rss --map scene.acesel --cycles 50 --activate
 """
 from __future__ import annotations
 
@@ -26,8 +25,11 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import acesel_ros
+from acesel_ros.cli.common import run_main
+
+# the node runs on the acesel_ros this process imports (a checkout or an install)
+PRODUCT_PATH = str(Path(acesel_ros.__file__).resolve().parents[1])
 
 
 def rss_mib(pid: int) -> float:
@@ -66,7 +68,7 @@ def write_fresh_map(path: Path, heads: int, width: int, blocks: int, height: int
     save_map(path, tensors, meta)
 
 
-def main(argv=None) -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--map", default=None, help="map file (default: write an untrained one)")
     p.add_argument("--cycles", type=int, default=20)
@@ -88,12 +90,12 @@ def main(argv=None) -> int:
                       ROS_STATIC_PEERS="", ROS_LOG_DIR=str(tmp / "ros_log"))
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     env = dict(os.environ, PYTHONUNBUFFERED="1",
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+               PYTHONPATH=os.pathsep.join([PRODUCT_PATH, os.environ.get("PYTHONPATH", "")]))
     ns = f"/rss{domain}"
     cmd = [sys.executable, "-m", "acesel_ros.ros.localizer_node", "--ros-args",
            "-r", f"__ns:={ns}", "-p", "autostart:=false", "-p", f"map_path:={map_path}",
            "-p", "device:=cpu"]
-    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     log: list[str] = []
     threading.Thread(target=lambda: log.extend(ln.rstrip() for ln in proc.stdout),
@@ -161,6 +163,10 @@ def main(argv=None) -> int:
         summary["rss_cleaned_range_mib"] = [min(ys), max(ys)]
     print(json.dumps(summary))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("node_lifecycle_rss", _main, argv)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,7 @@
-#!/usr/bin/env python3
 """Map quality per minute: mapping wall time against the share of queries localized within
 5 cm / 5 deg and 10 cm / 5 deg, one curve per method, on generated scenes and real captures.
 
-    python scripts/minutes_curve.py --out runs/curve \
+    python -m acesel_lab.diagnostics.minutes_curve --out runs/curve \
         --method ace=cpu --method ace=cpu_long --method ace=cpu_wide \
         --method budget=fast,minutes=3 --method budget=fast,minutes=5 \
         --scene room_plain:0 --scene lighting_occluders:0 --scene facade:0 \
@@ -21,19 +20,23 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from acesel_ros.cli.common import settings
-from acesel_ros.core.atomic import write_text_atomic
+from acesel_ros.cli.common import run_main, settings
+from acesel_ros.core.atomic import atomic_path, write_text_atomic
 from acesel_ros.core.config import preset
 from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
+
+from ..scenes.cache import ensure_scene
 
 
 def parse_method(spec: str) -> tuple[str, str, dict]:
@@ -92,11 +95,11 @@ def write_report(rows: list[dict], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with (out / "curve.csv.tmp").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), restval="")
-        w.writeheader()
-        w.writerows(rows)
-    (out / "curve.csv.tmp").replace(out / "curve.csv")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), restval="")
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(out / "curve.csv", buf.getvalue())
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
     lines += ["| " + " | ".join(str(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
     write_text_atomic(out / "curve.md", "\n".join(lines) + "\n")
@@ -118,14 +121,12 @@ def write_report(rows: list[dict], out: Path) -> None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "curve.png.tmp.png", dpi=80)
+    with atomic_path(out / "curve.png") as tmp:
+        fig.savefig(tmp, dpi=80)
     plt.close(fig)
-    (out / "curve.png.tmp.png").replace(out / "curve.png")
 
 
-def main() -> int:
-    from acesel_ros.cli.bench import ensure_scene
-
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
     p.add_argument("--method", action="append", required=True, metavar="CURVE=PRESET[,F=V...]")
@@ -137,7 +138,7 @@ def main() -> int:
     p.add_argument("--scenes-dir", default=None, help="where generated scenes live (default: OUT/scenes)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--report-only", action="store_true")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     out = Path(args.out)
     methods = [parse_method(m) for m in args.method]
     scenes = []
@@ -169,5 +170,9 @@ def main() -> int:
     return 0
 
 
+def main(argv=None) -> int:
+    return run_main("minutes_curve", _main, argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Time the encoders per frame on this machine's CPU: FastEncoder (shipped) and ACE's layout,
 at 640x480 and at the `cpu` preset's 360 px height (480x360), batch 1, after warm-up.
 
@@ -7,21 +6,20 @@ layers), median and p90 wall ms, and frames per second. Other load on the machin
 wall time; stop background jobs for a clean figure (the numbers in docs/benchmarks.md say
 whether they were).
 
-    python scripts/bench_encoder.py [--threads 2] [--runs 15]
+    python -m acesel_lab.diagnostics.bench_encoder [--threads 2] [--runs 15]
 """
 from __future__ import annotations
 
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn as nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acesel_ros.core.encoder import AceEncoder, FastEncoder  # noqa: E402
+from acesel_ros.cli.common import run_main
+from acesel_ros.core.encoder import AceEncoder, FastEncoder
 
 
 def gflop(model: nn.Module, h: int, w: int) -> float:
@@ -53,11 +51,11 @@ def time_model(model: nn.Module, h: int, w: int, runs: int) -> list[float]:
     return out
 
 
-def main() -> int:
+def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--runs", type=int, default=15)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} threads, {args.runs} runs each")
     print(f"{'encoder':12} {'size':>8} {'params':>8} {'GFLOP':>6} {'median ms':>10} {'p90 ms':>7} {'fps':>5}")
@@ -70,6 +68,10 @@ def main() -> int:
             print(f"{name:12} {w}x{h:<4} {n / 1e6:7.2f}M {gflop(model, h, w):6.1f} {med:10.1f} "
                   f"{np.percentile(ms, 90):7.1f} {1000 / med:5.1f}", flush=True)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_main("bench_encoder", _main, argv)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from acesel_ros.core.plots import save_figure
+
 GROUP = ("experiment", "family", "strategy", "heads", "sigma", "gamma", "preset", "encoder")
 # (column, header, decimals)
 METRICS = [("localized_pct", "localized %", 1), ("med_rot_deg", "median rot (deg)", 2),
@@ -133,17 +135,6 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> None:
-    import os
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    os.replace(tmp, path)
-
-
 def bar_plot(aggs: list[dict], path, x_key: str = "family", series_key: str = "strategy",
              metrics: list[str] | None = None, title: str = "") -> None:
     """Grouped bars: one panel per metric, groups along x_key, one bar per series_key value,
@@ -182,7 +173,7 @@ def bar_plot(aggs: list[dict], path, x_key: str = "family", series_key: str = "s
     if title:
         fig.suptitle(title)
     fig.tight_layout(rect=(0, 0, 0.9, 1))
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -206,5 +197,5 @@ def line_plot(aggs: list[dict], path, x_key: str, series_key: str, metrics: list
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
