@@ -1,6 +1,10 @@
 """Packaging for acesel_ros: one file serves both `pip install` and `colcon build` (ament_python).
 
 Commands on PATH after `pip install`: only the `acesel-*` console scripts.
+The lab (synthetic scenes, pretraining, benchmarks, demo, diagnostics) is the separate
+distribution `acesel-lab` in lab/, never part of this one: the `lab` extra installs it
+(`pip install -e ".[lab]"`); developers and CI install both editable
+(`pip install -e ".[test]" -e ./lab`).
 The short ROS names (`map`, `localize`, `evaluate`, `localizer`) are added only when colcon
 builds the package (`setup.py install --install-scripts $base/lib/acesel_ros` or
 `setup.py develop`, which honours setup.cfg's script_dir), so they land in `lib/acesel_ros/`,
@@ -19,10 +23,7 @@ COMMANDS = [  # console scripts for every install
     "acesel-map = acesel_ros.cli.map:main",
     "acesel-localize = acesel_ros.cli.localize:main",
     "acesel-evaluate = acesel_ros.cli.evaluate:main",
-    "acesel-pretrain = acesel_ros.cli.pretrain:main",
-    "acesel-bench = acesel_ros.cli.bench:main",
     "acesel-export = acesel_ros.cli.export:main",
-    "acesel-demo = acesel_ros.cli.demo:main",
     "acesel-align = acesel_ros.cli.align:main",
     "acesel-localizer = acesel_ros.ros.localizer_node:main",
 ]
@@ -41,7 +42,6 @@ REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xm
     "rosbags",
     "tqdm",
     "matplotlib",
-    "scikit-image",
     "poselib",
     "ros-jazzy-rclpy[fastrtps]",
     "ros-jazzy-common-interfaces",
@@ -49,6 +49,8 @@ REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xm
 EXTRAS = {
     # setuptools: >=70.1 builds wheels by itself (packaging tests), <80 for colcon-core.
     "test": ["pytest", "colcon-common-extensions", "setuptools>=70.1,<80"],
+    # the lab beside the product, from this checkout's lab/ folder (a PEP 508 direct reference)
+    "lab": [f"acesel-lab @ {(HERE / 'lab').as_uri()}"],
 }
 
 

@@ -1,5 +1,8 @@
 """Packaging: the colcon (ament_python) install layout, the ament index, the params file, and
-what a plain `pip install` puts on PATH (the acesel-* commands only, never `bin/map`)."""
+what a plain `pip install` puts on PATH (the acesel-* commands only, never `bin/map`). The lab
+(lab/, distribution acesel-lab) is beside the product in the source tree but never in its
+builds: colcon finds one package, the product's wheel holds no acesel_lab file and requires no
+scikit-image, and the lab's own wheel carries the lab's commands."""
 from __future__ import annotations
 
 import os
@@ -16,28 +19,35 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "acesel_ros"
 SOURCES = ["package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "config",
-           "launch", PKG]
+           "launch", PKG, "lab"]  # lab/ too: a robot's clone of the repository holds it
 ROS_EXECUTABLES = ["map", "localize", "evaluate", "localizer"]
 # The contract's commands (more acesel-* commands may be added; no other names may be).
 COMMANDS = {
     "acesel-map": "acesel_ros.cli.map:main",
     "acesel-localize": "acesel_ros.cli.localize:main",
     "acesel-evaluate": "acesel_ros.cli.evaluate:main",
-    "acesel-pretrain": "acesel_ros.cli.pretrain:main",
-    "acesel-bench": "acesel_ros.cli.bench:main",
     "acesel-export": "acesel_ros.cli.export:main",
+    "acesel-align": "acesel_ros.cli.align:main",
     "acesel-localizer": "acesel_ros.ros.localizer_node:main",
+}
+LAB_COMMANDS = {  # the lab distribution's commands; never the product's
+    "acesel-bench": "acesel_lab.bench.cli:main",
+    "acesel-pretrain": "acesel_lab.pretrain:main",
+    "acesel-demo": "acesel_lab.demo:main",
 }
 DUMMY_WEIGHTS = "weights/zz_packaging_test.safetensors"  # proves package_data is installed
 TIMEOUT = 300
 
 
 def _split_names(names) -> tuple[set[str], set[str]]:
-    """(acesel-* commands, every other name); asserts the contract's commands are there."""
+    """(acesel-* commands, every other name); asserts the contract's commands are there and
+    the lab's are not."""
     names = set(names)
     commands = {n for n in names if n.startswith("acesel-")}
     missing = set(COMMANDS) - commands
     assert not missing, f"missing commands: {sorted(missing)}"
+    lab = commands & set(LAB_COMMANDS)
+    assert not lab, f"lab commands in the product: {sorted(lab)}"
     return commands, names - commands
 
 
@@ -102,6 +112,19 @@ def test_colcon_build_succeeds_without_implicit_installs(colcon_ws):
     site = list((prefix / "lib").glob(f"python3*/site-packages/{PKG}"))
     assert len(site) == 1, site
     assert (site[0] / DUMMY_WEIGHTS).is_file(), "package_data weights/*.safetensors not installed"
+
+
+def test_colcon_finds_one_package_and_installs_no_lab(colcon_ws):
+    """lab/ inside the product's folder is not a second colcon package, and nothing of it is
+    installed."""
+    ws, _ = colcon_ws
+    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
+    proc = _run([colcon, "list", "--names-only", "--base-paths", "src"], cwd=ws,
+                env=_clean_env(COLCON_HOME=str(ws / "colcon_home")))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == [PKG]
+    installed = [p.relative_to(ws) for p in (ws / "install").rglob("*acesel_lab*")]
+    assert not installed, installed
 
 
 def test_colcon_puts_every_executable_in_lib_pkg(colcon_ws):
@@ -170,12 +193,13 @@ def test_ament_index_finds_package_like_ros2_run(colcon_ws):
 # --------------------------------------------------------------------------- pip
 
 
-def _pip_build_flags() -> list[str]:
-    """Build offline with this interpreter's setuptools when it can make wheels by itself."""
+def _pip_build_flags(minimum=(70, 1)) -> list[str]:
+    """Build offline with this interpreter's setuptools when it can make wheels by itself (and
+    is at least `minimum`)."""
     try:
         import setuptools
         major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
-        if (major, minor) >= (70, 1):
+        if (major, minor) >= minimum:
             return ["--no-build-isolation", "--no-index"]
     except Exception:  # noqa: BLE001 - fall back to an isolated build
         pass
@@ -222,12 +246,56 @@ def test_wheel_declares_only_acesel_commands(wheel):
                     "share/acesel_ros/launch/localizer.launch.py"}
 
 
-def test_wheel_metadata_pins_torch(wheel):
-    with zipfile.ZipFile(wheel) as zf:
+def _requires(whl) -> list[str]:
+    with zipfile.ZipFile(whl) as zf:
         meta = zf.read(next(n for n in zf.namelist() if n.endswith(".dist-info/METADATA")))
-    requires = re.findall(r"^Requires-Dist: (.+)$", meta.decode(), re.M)
+    return re.findall(r"^Requires-Dist: (.+)$", meta.decode(), re.M)
+
+
+def test_wheel_metadata_pins_torch(wheel):
+    requires = _requires(wheel)
     torch = [r for r in requires if re.match(r"torch\b", r)]
     assert torch == ["torch==2.13.0"], requires
+
+
+def test_wheel_carries_no_lab(wheel):
+    """No acesel_lab file, no scikit-image requirement; the lab only behind the `lab` extra."""
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+    assert not [n for n in names if "acesel_lab" in n or n.startswith("lab/")], names
+    tops = {n.split("/")[0] for n in names}
+    assert {t for t in tops if not t.endswith((".dist-info", ".data"))} == {PKG}, tops
+    requires = _requires(wheel)
+    base = [r for r in requires if "extra ==" not in r]
+    assert not [r for r in base if re.match(r"(scikit[-_]image|acesel[-_]lab)\b", r, re.I)], base
+    lab = [r for r in requires if re.search(r"""extra == ["']lab["']""", r)]
+    assert len(lab) == 1 and re.match(r"acesel-lab @ file://\S+/lab\b", lab[0]), requires
+
+
+@pytest.fixture(scope="module")
+def lab_wheel(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lab_wheel")
+    src = _copy_source(tmp / "src") / "lab"
+    proc = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", *_pip_build_flags((77, 0)),
+                 "-w", str(tmp / "dist"), str(src)], env=_clean_env())
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    wheels = list((tmp / "dist").glob("acesel_lab-*.whl"))
+    assert len(wheels) == 1, wheels
+    return wheels[0]
+
+
+def test_lab_wheel_holds_the_lab_and_its_commands(lab_wheel):
+    with zipfile.ZipFile(lab_wheel) as zf:
+        names = zf.namelist()
+        ep = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+        scripts = _console_scripts(zf.read(ep).decode())
+    assert scripts == LAB_COMMANDS
+    tops = {n.split("/")[0] for n in names}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"acesel_lab"}, tops
+    assert "acesel_lab/diagnostics/encoder_probe.py" in names
+    requires = _requires(lab_wheel)
+    assert {re.split(r"[ ;<>=!@\[]", r)[0].lower().replace("_", "-") for r in requires} >= {
+        "acesel-ros", "scikit-image"}, requires
 
 
 @pytest.mark.parametrize("mode", ["wheel", "editable"])
