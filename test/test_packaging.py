@@ -327,6 +327,7 @@ def test_manifest_and_versions_agree():
     assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "diagnostic_msgs", "std_msgs",
             "rcl_interfaces", "lifecycle_msgs", "std_srvs", "launch", "launch_ros",
             "python3-numpy", "python3-opencv", "python3-torch"} <= exec_deps
+    assert "python3-skimage" not in exec_deps  # the lab's dependency, never the node's
     init = (ROOT / PKG / "__init__.py").read_text()
     version = re.search(r'^__version__ = "([^"]+)"', init, re.M).group(1)
     assert root.findtext("version") == version
