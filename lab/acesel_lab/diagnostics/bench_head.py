@@ -2,7 +2,8 @@
 query time of finished maps.
 
     python -m acesel_lab.diagnostics.bench_head --widths 256,512 [--threads 1] [--iterations 60]
-    python -m acesel_lab.diagnostics.bench_head --maps A.acesel,B.acesel --scene SCENE [--queries 12] [--threads 2]
+    python -m acesel_lab.diagnostics.bench_head --maps A.acesel,B.acesel --scene SCENE \
+        [--queries 12] [--threads 2]
 
 Training: the mapping trainer's `train_head` on random features shaped like a `cpu_long`
 buffer (900 000 x 512, batch 5120), after an untimed 10-iteration run. Queries: median

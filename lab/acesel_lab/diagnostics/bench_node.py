@@ -9,7 +9,7 @@ ACE-layout folder, resized, K scaled) with camera info, and measures:
     growth over a long run (--duration, default 10 min) is visible.
 Ends with one JSON line of the summary.
 
-    python -m acesel_lab.diagnostics.bench_node --synthetic --duration 30          # trains a tiny map first
+    python -m acesel_lab.diagnostics.bench_node --synthetic --duration 30  # trains a tiny map first
     python -m acesel_lab.diagnostics.bench_node --map scene.acesel --scene SCENE/test --duration 600
 """
 from __future__ import annotations

@@ -7,7 +7,7 @@ A published pose is wrong when it is more than --wrong-m metres or --wrong-deg d
 frame's true pose; recall = correct published poses / frames. Frames get stamps --dt apart.
 
     python -m acesel_lab.diagnostics.gate_lab --map scene.acesel --scene SCENE
-    python -m acesel_lab.diagnostics.gate_lab --build /tmp/gatelab      # small generated room + map first
+    python -m acesel_lab.diagnostics.gate_lab --build /tmp/gatelab  # small generated room + map first
 
 Ends with one JSON line of the results.
 """

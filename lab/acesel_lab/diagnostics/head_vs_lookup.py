@@ -11,8 +11,8 @@ edge cells (a Canny edge in their 8x8 block, the `edge` strategy's cells) and th
 the default sampler trains the head on edge cells only. If the lookup is right far more often than
 the head, the features hold the answer and the head does not recover it.
 
-    python -m acesel_lab.diagnostics.head_vs_lookup MAP [--encoder WEIGHTS] [--family lighting_occluders]
-                                     [--queries 30] [--points 400] [--stride 2] [--radius 0.1]
+    python -m acesel_lab.diagnostics.head_vs_lookup MAP [--encoder WEIGHTS]
+        [--family lighting_occluders] [--queries 30] [--points 400] [--stride 2] [--radius 0.1]
 """
 from __future__ import annotations
 

@@ -14,9 +14,9 @@ at least that many inliers), with the count of reported poses that are more than
 `--model-height H` encodes the queries at H px instead of the map's own height (the localizer's
 `image_height`), to measure what a finer query grid buys.
 
-    python -m acesel_lab.diagnostics.lighting_occluders_split MAP [--encoder WEIGHTS] [--scene-seed 7] [--height 480]
-                                               [--queries N] [--family lighting_occluders] [--gates 30,50]
-                                               [--model-height 480]
+    python -m acesel_lab.diagnostics.lighting_occluders_split MAP [--encoder WEIGHTS]
+        [--scene-seed 7] [--height 480] [--queries N] [--family lighting_occluders]
+        [--gates 30,50] [--model-height 480]
 """
 from __future__ import annotations
 

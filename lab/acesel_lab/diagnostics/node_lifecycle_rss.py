@@ -8,7 +8,7 @@ resident memory (VmRSS from /proc) after each transition. Without --map it write
 freshly initialised heads of the given layout (load/free cost is that of a trained map of the
 same layout; it would not localize anything). Ends with one JSON line of the summary.
 
-    python -m acesel_lab.diagnostics.node_lifecycle_rss                      # 20 cycles, 1 head of width 512
+    python -m acesel_lab.diagnostics.node_lifecycle_rss  # 20 cycles, 1 head of width 512
     python -m acesel_lab.diagnostics.node_lifecycle_rss --map scene.acesel --cycles 50 --activate
 """
 from __future__ import annotations

@@ -9,8 +9,8 @@ true-pose inlier count of the failed and the successful queries, and for the nea
 inliers (at 10 px) of the estimated pose against the true one: equal counts mean the predictions
 themselves are off, which no solver setting repairs.
 
-    python -m acesel_lab.diagnostics.query_inliers MAP [--encoder WEIGHTS] [--family lighting_occluders]
-                                    [--queries 150] [--thresholds 5,7,15]
+    python -m acesel_lab.diagnostics.query_inliers MAP [--encoder WEIGHTS]
+        [--family lighting_occluders] [--queries 150] [--thresholds 5,7,15]
 """
 from __future__ import annotations
 

@@ -2,7 +2,8 @@
 in the buffer) for a map that is already trained, with the attention network stored in it,
 on mapping images of its scene: a plain, a typical and a textured view (by edge density).
 
-    python -m acesel_lab.diagnostics.sampling_overlay MAP SCENE [--encoder WEIGHTS] [--out overlay.png]
+    python -m acesel_lab.diagnostics.sampling_overlay MAP SCENE [--encoder WEIGHTS] \
+        [--out overlay.png]
 
 Used for the overlays of docs/benchmarks.md (sampling ablation): no retraining, the exact
 attention the benchmark run used.
