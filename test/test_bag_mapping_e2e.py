@@ -16,7 +16,7 @@ from acesel_ros.core.geometry import make_pose  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
 from acesel_ros.data.bag.options import BagSource  # noqa: E402
 from acesel_ros.data.bag.reader import read_bag_frames  # noqa: E402
-from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 from tiny_config import tiny_preset
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),

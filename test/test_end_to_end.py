@@ -13,7 +13,7 @@ import pytest
 
 from acesel_ros.core.geometry import pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
-from acesel_ros.data.synthetic import generate_scene
+from acesel_lab.scenes.synthetic import generate_scene
 from tiny_config import TINY_FLAGS
 
 COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")

@@ -23,7 +23,7 @@ from acesel_ros.core.config import preset  # noqa: E402
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.geometry import pose_error  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
-from acesel_ros.data.synthetic import generate_scene  # noqa: E402
+from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 from tiny_config import tiny_preset
 
 # a random encoder does not localize (metres off), so this needs the shipped one
