@@ -1,5 +1,5 @@
-"""Read an LLFF capture (`poses_bounds.npy` beside `images*/`) as frames (SPEC §2,
-"Capture formats").
+"""Read an LLFF capture (`poses_bounds.npy` beside `images*/`) as frames (docs/reference.md,
+"Captures").
 
     FOLDER/poses_bounds.npy   N x 17 float array, one row per image
     FOLDER/images/ or FOLDER/images_K/   the images (images_8/ = an 8x downscale)
