@@ -21,6 +21,7 @@ from ..core.atomic import atomic_dir
 from ..core.errors import InputError
 from ..core.frames import Frame
 from ..data.ace_layout import write_ace_folder
+from ..data.holdout import holdout_split
 from .bag_args import add_bag_arguments
 from .common import run_main
 from .input_args import read_input
@@ -47,20 +48,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def holdout_split(frames: list[Frame], every: int) -> tuple[list[Frame], list[Frame]]:
-    """(train, test) of the frames sorted by name: index i is a test frame when i % every ==
-    every // 2."""
-    if every < 2:
-        raise InputError(f"--holdout-every: must be at least 2, got {every}")
-    ordered = sorted(frames, key=lambda f: f.name)
-    test = [f for i, f in enumerate(ordered) if i % every == every // 2]
-    train = [f for i, f in enumerate(ordered) if i % every != every // 2]
-    if not test or not train:
-        raise InputError(f"--holdout-every {every}: {len(ordered)} frame(s) leave "
-                         f"{'no test frame' if not test else 'no training frame'}")
-    return train, test
-
-
 def export(args) -> Path:
     out = Path(args.output).expanduser()
     if out.exists() and not args.force:
@@ -73,7 +60,12 @@ def export(args) -> Path:
                         show_summary=not args.quiet)
     if not frames:
         raise InputError(f"{args.input}: no frames to export")
-    splits = holdout_split(frames, args.holdout_every) if args.holdout_every else None
+    splits = None
+    if args.holdout_every:
+        try:
+            splits = holdout_split(frames, args.holdout_every)
+        except InputError as exc:
+            raise InputError(f"--holdout-every {args.holdout_every}: {exc}") from None
     with atomic_dir(out, replace=True) as tmp:
         if splits is None:
             write_ace_folder(frames, tmp)

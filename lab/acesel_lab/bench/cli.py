@@ -45,7 +45,12 @@ def build_parser():
     p.add_argument("--latency-frames", type=int, default=10, help="640x480 frames timed per map")
     fam = p.add_argument_group("scene families (the sampling ablation)")
     fam.add_argument("--families", default=None,
-                     help="comma list of scene families (room_plain,facade,large,lighting_occluders)")
+                     help="comma list of scene families (room_plain,facade,large,lighting_occluders) "
+                          "and real captures (fox,fern: read from --real-root, skipped with the "
+                          "reason when absent)")
+    fam.add_argument("--real-root", default=None, metavar="DIR",
+                     help="folder of the real captures (default: $ACESEL_REAL_DATA, else "
+                          "../shared/real beside the repository)")
     fam.add_argument("--ensemble", action="store_true", help="also K=4 heads vs K=1 on the `large` family")
     fam.add_argument("--ensemble-strategy", default="attention_edge")
     fam.add_argument("--sigma-gamma", default=None, metavar="FAMILY",

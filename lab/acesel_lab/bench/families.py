@@ -15,13 +15,14 @@ from acesel_ros.core.atomic import write_text_atomic
 from acesel_ros.core.errors import InputError
 
 from ..scenes.cache import ensure_scene, scene_dir
+from ..scenes.real import REAL_CAPTURES, ensure_real_scene, missing_reason, real_root, real_scene_dir
 from .outputs import summary_lines, write_outputs
 from .plan import overrides, plan, run_key
 
 
 def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
     """Train one map and evaluate it on the scene's test split; a flat result row."""
-    from acesel_ros.cli.evaluate import evaluate
+    from acesel_ros.cli.evaluate import evaluate, spread
     from acesel_ros.core.config import preset
     from acesel_ros.core.localizer import Localizer
     from acesel_ros.core.trainer import train_map
@@ -39,7 +40,9 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
     s = train_map(train, map_path, cfg, progress=not args.quiet, encoder_path=encoder)
     map_s = time.time() - t0
     loc = Localizer(map_path, encoder_path=encoder, device=args.device)
-    rows, _, acc = evaluate(loc, test, progress=False)
+    rows, errs, acc = evaluate(loc, test, progress=False)
+    size = spread([f.pose for f in test])
+    near = sum(1 for rot, tr in errs if tr < 0.01 * size and rot < 1.0)
     stage = {k: float(np.median([r["timings"].get(k, np.nan) for r in rows]))
              for k in ("encoder_ms", "head_ms", "ransac_ms")}
     label = {"encoder": Path(run["encoder"]).name} if run.get("encoder") else {}
@@ -52,6 +55,8 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
             "pct_10cm10deg": round(acc["within_10cm_10deg_pct"], 1),
             "pct_50cm5deg": round(acc["within_50cm_5deg_pct"], 1),
             "pct_500cm10deg": round(acc["within_500cm_10deg_pct"], 1),
+            "med_trans_spread_pct": round(acc["median_trans_pct_spread"], 3),
+            "pct_1spread_1deg": round(100.0 * near / max(1, len(errs)), 1),
             "query_ms": round(float(np.median([r["time_ms"] for r in rows])), 1),
             **{k: round(v, 1) for k, v in stage.items()}}
 
@@ -84,9 +89,22 @@ def families_mode(args) -> int:
     scenes: dict[str, Path] = {}
     done: dict[str, dict] = {}
     rows, spent, trained, missing = [], 0.0, 0, []
+    root = real_root(getattr(args, "real_root", None))
+    skipped = {}
+    for fam in dict.fromkeys(r["family"] for r in runs):
+        reason = missing_reason(fam, root) if fam in REAL_CAPTURES else None
+        if reason:
+            skipped[fam] = reason
+            print(reason, flush=True)
+    runs = [r for r in runs if r["family"] not in skipped]
+    if not runs:
+        raise InputError("nothing to run: " + "; ".join(skipped.values()))
     for i, run in enumerate(runs, 1):
         key = run_key(run)
         fam = run["family"]
+        if fam not in scenes and fam in REAL_CAPTURES:
+            scenes[fam] = (real_scene_dir(out / "scenes", fam) if args.report_only
+                           else ensure_real_scene(out / "scenes", fam, root))
         if fam not in scenes:  # --report-only needs the scene's name only, not the scene
             where = (out / "scenes", fam, args.scene_seed, args.train, args.test, args.height)
             scenes[fam] = scene_dir(*where)[0] if args.report_only else ensure_scene(*where)

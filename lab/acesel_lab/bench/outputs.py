@@ -9,7 +9,8 @@ from pathlib import Path
 from acesel_ros.cli.common import settings
 from acesel_ros.core.atomic import write_text_atomic
 
-from ..scenes.families import FAMILIES
+from ..scenes.families import FAMILIES, headline as headline_of
+from ..scenes.real import REAL_CAPTURES
 from . import report as rep
 from .plan import smoke, split_list
 
@@ -28,7 +29,9 @@ def report(rows: list[dict], args, missing=()) -> tuple[str, list[dict]]:
     aggs = rep.aggregate(rows)
     cols = ["localized_pct", "med_rot_deg", "med_trans_cm", "pct_5cm5deg", "pct_10cm10deg", "pct_50cm5deg",
             "map_s", "map_mb"]
-    headline = {f: FAMILIES[f].headline for f in FAMILIES}
+    if any(r["family"] in REAL_CAPTURES for r in rows):  # capture units: the spread columns too
+        cols[3:3] = ["med_trans_spread_pct", "pct_1spread_1deg"]
+    headline = {f: headline_of(f) for f in dict.fromkeys(r["family"] for r in rows)}
     strat = [a for a in aggs if a["experiment"] == "strategies"]
     if strat:
         parts.append("### Sampling strategies at equal training budget\n\nBold: best of the family in its "
@@ -95,7 +98,7 @@ def summary_lines(rows: list[dict]) -> list[str]:
     every = rep.aggregate(rows)
     aggs = [a for a in every if a["experiment"] == "strategies"]
     for fam in dict.fromkeys(a["family"] for a in aggs):
-        m = FAMILIES[fam].headline
+        m = headline_of(fam)
         block = [a for a in aggs if a["family"] == fam]
         best = rep.best_by(block, m)
         text = (f"{fam}: best {best['strategy']} ({m} {rep.cell(best, m)})" if best
@@ -113,12 +116,12 @@ def summary_lines(rows: list[dict]) -> list[str]:
                                                           for k, a in sorted(ens.items(), reverse=True)))
     enc = [a for a in every if a["experiment"] == "encoders"]
     for fam in dict.fromkeys(a["family"] for a in enc):
-        m = FAMILIES[fam].headline
+        m = headline_of(fam)
         lines.append(f"encoders on {fam} ({m}): " + ", ".join(f"{a['encoder']} {rep.cell(a, m)}"
                                                             for a in enc if a["family"] == fam))
     sg = [a for a in every if a["experiment"] == "sigma_gamma"]
     if sg:
-        m = FAMILIES[sg[0]["family"]].headline
+        m = headline_of(sg[0]["family"])
         best = rep.best_by(sg, m)
         lines.append(f"sigma x gamma on {sg[0]['family']}: " +
                      (f"best sigma {best['sigma']:g}, gamma {best['gamma']:g} ({m} {rep.cell(best, m)})"

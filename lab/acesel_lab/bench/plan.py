@@ -28,6 +28,7 @@ def plan(args) -> list[dict]:
     from acesel_ros.core.config import STRATEGIES, SamplingConfig
 
     from ..scenes.families import FAMILIES
+    from ..scenes.real import REAL_CAPTURES
 
     presets = split_list(args.presets, "preset")
     if len(presets) > 1:
@@ -39,8 +40,9 @@ def plan(args) -> list[dict]:
     runs = []
 
     def add(experiment, family, strategy, heads=1, sigma=base.sigma, gamma=base.gamma_px, encoder=None):
-        if family not in FAMILIES:
-            raise InputError(f"unknown scene family {family!r} (choose from {', '.join(FAMILIES)})")
+        if family not in FAMILIES and family not in REAL_CAPTURES:
+            raise InputError(f"unknown scene family {family!r} (choose from "
+                             f"{', '.join([*FAMILIES, *REAL_CAPTURES])})")
         if strategy not in STRATEGIES:
             raise InputError(f"--strategies: unknown strategy {strategy!r} "
                              f"(choose from {', '.join(STRATEGIES)})")

@@ -20,7 +20,8 @@ GROUP = ("experiment", "family", "strategy", "heads", "sigma", "gamma", "preset"
 METRICS = [("localized_pct", "localized %", 1), ("med_rot_deg", "median rot (deg)", 2),
            ("med_trans_cm", "median trans (cm)", 1), ("pct_5cm5deg", "5 cm / 5° %", 1),
            ("pct_10cm10deg", "10 cm / 10° %", 1), ("pct_50cm5deg", "50 cm / 5° %", 1),
-           ("pct_500cm10deg", "5 m / 10° %", 1), ("map_s", "mapping (s)", 0),
+           ("pct_500cm10deg", "5 m / 10° %", 1), ("med_trans_spread_pct", "median trans (% spread)", 2),
+           ("pct_1spread_1deg", "1 % spread / 1° %", 1), ("map_s", "mapping (s)", 0),
            ("map_mb", "map (MB)", 2), ("buffer", "buffer", 0), ("query_ms", "query (ms)", 0)]
 PLOT_METRICS = ["med_rot_deg", "med_trans_cm", "pct_10cm10deg", "pct_50cm5deg", "map_s", "map_mb"]
 HEADERS = {m: h for m, h, _ in METRICS}

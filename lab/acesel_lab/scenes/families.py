@@ -284,6 +284,13 @@ FAMILIES: dict[str, Family] = {
 }
 
 
+def headline(name: str) -> str:
+    """The accuracy column a family's (or a real capture's) rows are ranked by."""
+    from .real import REAL_CAPTURES
+
+    return (FAMILIES.get(name) or REAL_CAPTURES[name]).headline
+
+
 def _family(name: str) -> Family:
     if name not in FAMILIES:
         raise InputError(f"--families: unknown scene family {name!r} (choose from {', '.join(FAMILIES)})")

@@ -1,0 +1,19 @@
+"""A deterministic train/test split of posed frames, for scoring a capture on its own frames."""
+from __future__ import annotations
+
+from ..core.errors import InputError
+from ..core.frames import Frame
+
+
+def holdout_split(frames: list[Frame], every: int) -> tuple[list[Frame], list[Frame]]:
+    """(train, test) of the frames sorted by name: index i is a test frame when i % every ==
+    every // 2."""
+    if every < 2:
+        raise InputError(f"every: a held-out frame every N frames needs N >= 2, got {every}")
+    ordered = sorted(frames, key=lambda f: f.name)
+    test = [f for i, f in enumerate(ordered) if i % every == every // 2]
+    train = [f for i, f in enumerate(ordered) if i % every != every // 2]
+    if not test or not train:
+        raise InputError(f"{len(ordered)} frame(s) leave {'no test frame' if not test else 'no training frame'}"
+                         f" when every {every}th is held out")
+    return train, test

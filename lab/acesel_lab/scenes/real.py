@@ -1,0 +1,89 @@
+"""Real captures as benchmark scenes: a capture folder (e.g. `../shared/real/fox`) is read
+through the product's reader registry, split into train/test by holding out every Nth frame
+(as `acesel-export --holdout-every N`) and written once as an ACE SCENE under the benchmark's
+scenes folder, so that the real captures run through the same benchmark code as the
+generated families.
+
+Units are the capture's own (SfM captures are not metric): their rows are read by median
+rotation error and by translation error as a share of the camera spread, not by the
+metre thresholds.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from acesel_ros.core.atomic import atomic_dir, write_text_atomic
+from acesel_ros.core.errors import InputError
+from acesel_ros.data.ace_layout import write_ace_folder
+from acesel_ros.data.holdout import holdout_split
+from acesel_ros.data.reader_protocol import ReadOptions
+from acesel_ros.data.registry import read_frames
+
+# beside the repository (lab/acesel_lab/scenes/real.py -> REPO/../shared/real)
+DEFAULT_ROOT = Path(__file__).resolve().parents[3].parent / "shared" / "real"
+ROOT_ENV = "ACESEL_REAL_DATA"
+
+
+@dataclass(frozen=True)
+class RealCapture:
+    folder: str  # under the real-captures root
+    holdout_every: int
+    description: str
+    headline: str = "pct_1spread_1deg"  # the accuracy column the bench summary ranks by
+
+
+REAL_CAPTURES: dict[str, RealCapture] = {
+    "fox": RealCapture("fox", 4, "50 hand-held phone photos of a figurine on a table (transforms.json, "
+                                 "distorted, SfM units); every 4th held out"),
+    "fern": RealCapture("fern", 5, "20 forward-facing LLFF photos of a fern (poses_bounds.npy, images_8, "
+                                   "SfM units); every 5th held out"),
+}
+
+
+def real_root(given: str | None = None) -> Path:
+    """The real-captures folder: `given`, else $ACESEL_REAL_DATA, else ../shared/real beside
+    the repository (it may not exist: see `missing_reason`)."""
+    if given:
+        return Path(given)
+    env = os.environ.get(ROOT_ENV)
+    return Path(env) if env else DEFAULT_ROOT
+
+
+def missing_reason(name: str, root: Path) -> str | None:
+    """Why the real capture `name` cannot run (None when its folder is there)."""
+    folder = root / REAL_CAPTURES[name].folder
+    if not folder.is_dir():
+        return f"{name}: skipped, {folder} not found (real captures: --real-root or ${ROOT_ENV})"
+    return None
+
+
+def real_scene_dir(out_root: Path, name: str) -> Path:
+    return out_root / f"{name}_every{REAL_CAPTURES[name].holdout_every}"
+
+
+def ensure_real_scene(out_root: Path, name: str, root: Path) -> Path:
+    """The ACE SCENE (train/, test/) of the real capture `name`, exported once and reused while
+    its scene.json names the same source folder and split."""
+    cap = REAL_CAPTURES[name]
+    source = (root / cap.folder).resolve()
+    path = real_scene_dir(out_root, name)
+    meta = {"real_capture": name, "source": str(source), "holdout_every": cap.holdout_every}
+    info = path / "scene.json"
+    if info.is_file():
+        saved = json.loads(info.read_text())
+        if {k: saved.get(k) for k in meta} == meta:
+            return path
+    if not source.is_dir():
+        raise InputError(f"{source}: real capture {name!r} not found")
+    frames = read_frames(source, ReadOptions(split="train"))
+    train, test = holdout_split(frames, cap.holdout_every)
+    with atomic_dir(path, replace=True) as tmp:
+        write_ace_folder(train, tmp / "train")
+        write_ace_folder(test, tmp / "test")
+        write_text_atomic(tmp / "scene.json", json.dumps(
+            {**meta, "n_train": len(train), "n_test": len(test),
+             "description": cap.description}, indent=1) + "\n")
+    return path
