@@ -339,7 +339,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         sub = buf.subset(keep)
         if len(sub) == 0:
             raise InputError(f"head {j}: no training features (all images featureless for "
-                             f"--sampling {config.sampling.strategy}?)")
+                             f"sampling strategy {config.sampling.strategy}?)")
         centre = positions[frame_ids].mean(0)
         seconds = None if deadline is None else (deadline - time.time()) / (k - j)  # this head's share
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
