@@ -11,7 +11,7 @@ from acesel_ros.core.buffer import Buffer
 from acesel_ros.core.config import preset
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.prepared import PreparedFrame
-from acesel_ros.core.trainer import HeadData, budget_iterations, iteration_seconds, train_head
+from acesel_ros.core.trainer import HeadData, epoch_iterations, iteration_seconds, train_head
 from acesel_ros.core.whitening import fit_whitening, fold_into_linear
 from tiny_config import TINY_FLAGS, tiny_preset
 
@@ -83,13 +83,11 @@ def test_trained_head_takes_raw_features_and_fits(whiten, bound):
     assert float(err.median()) < bound, float(err.median())  # an untrained head is ~1 m off
 
 
-def test_budget_iterations_fit_the_time_and_stop_at_the_epoch_cap():
+def test_the_budgeted_schedule_spans_at_most_the_epoch_cap():
     cfg = tiny_preset(epochs=10.0, batch_size=1000)
-    assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
-    assert budget_iterations(60.0, 0.001, 50_000, cfg) == 500  # 10 epochs of 50 batches
-    assert budget_iterations(0.0, 0.2, 1_000_000, cfg) == 1
-    cfg = tiny_preset(epochs=10.0, batch_size=1000, max_iterations=7)  # ignored under a budget
-    assert budget_iterations(60.0, 0.2, 1_000_000, cfg) == 300
+    assert epoch_iterations(1_000_000, cfg) == 10_000
+    assert epoch_iterations(50_000, cfg) == 500  # 10 epochs of 50 batches
+    assert epoch_iterations(100, cfg) == 10  # the batch shrinks to the buffer
     with pytest.raises(InputError, match="minutes"):
         tiny_preset(minutes=-1)
     with pytest.raises(InputError, match="fill_share"):
@@ -111,17 +109,17 @@ def test_iteration_seconds_is_the_cost_of_a_real_iteration():
     assert 0.3 * per_it < t_big < 3.0 * per_it
 
 
-def test_train_head_sizes_its_iterations_to_the_seconds_given(monkeypatch):
-    from acesel_ros.core import trainer
-
+def test_train_head_trains_for_the_seconds_given():
+    """With a budget the head trains as many iterations as fit, whatever the machine's speed:
+    on a fake clock where each iteration takes 1 s, 40 s give about 39 (one second goes to
+    preparation); a machine fast enough for the whole schedule stops at the epoch cap."""
     buf, posed = toy_buffer()
     cfg = tiny_preset(head_width=64, batch_size=512, epochs=1e6, whiten_dims=16)
-    monkeypatch.setattr(trainer, "iteration_seconds", lambda data, centre, cfg: 1.0)  # 1 s each
+    ticks = iter(np.arange(0.0, 1e6, 1.0))
     head, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
-                             progress=False, seconds=40.0)
-    assert 30 <= curve[-1][0] + 1 <= 40  # 40 s minus the preparation, at 1 s per iteration
+                             progress=False, seconds=40.0, clock=lambda: float(next(ticks)))
+    assert 37 <= curve[-1][0] + 1 <= 40
     assert head.inp.in_features == 32
-    monkeypatch.undo()
     cfg = tiny_preset(head_width=64, batch_size=512, epochs=2.0)  # 2 epochs of 7 batches cap it
     _, curve = train_head(buf, posed, np.zeros(3), cfg, torch.device("cpu"), np.random.default_rng(0),
                           progress=False, seconds=30.0)

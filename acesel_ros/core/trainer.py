@@ -227,38 +227,34 @@ def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig) ->
 
 def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
                device, rng: np.random.Generator, progress: bool = True, desc: str = "head",
-               iterations: int | None = None, seconds: float | None = None):
+               iterations: int | None = None, seconds: float | None = None, clock=time.perf_counter):
     """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10)).
 
-    `iterations` replaces the count the config implies (`head_iterations`); `seconds` instead
-    sizes it to that wall time, preparation included, from the speed of a few probe iterations
-    (`budget_iterations`). A whitened head is folded back to take raw features."""
+    `iterations` replaces the count the config implies (`head_iterations`). `seconds` instead
+    trains for that wall time, preparation included: the one-cycle schedule spans at most
+    `epochs` passes over the buffer (`epoch_iterations`) and advances with the clock (`_fit`),
+    so the head trains as many iterations as fit on this machine, however fast it is or turns
+    out to be, and a machine fast enough for the whole schedule stops there rather than overfit.
+    A whitened head is folded back to take raw features."""
     from tqdm import tqdm
 
-    t0 = time.perf_counter()
+    t0 = clock()
     seed = int(rng.integers(1 << 31))
     data = HeadData.build(buf, frames, cfg, device, rng)
     if seconds is not None:
-        per_it = iteration_seconds(data, centre, cfg)
-        iterations = budget_iterations(seconds - (time.perf_counter() - t0), per_it, len(data), cfg)
+        iterations = epoch_iterations(len(data), cfg)
     iters = max(1, int(iterations)) if iterations is not None else head_iterations(len(data), cfg)
-    if seconds is not None and progress:
-        tqdm.write(f"{desc}: {iters} iterations of {min(cfg.batch_size, len(data))} fit the "
-                   f"{max(0.0, seconds):.0f} s left ({1e3 * per_it:.0f} ms each on this machine)")
+    left = None if seconds is None else max(0.0, seconds - (clock() - t0))
+    if left is not None and progress:
+        tqdm.write(f"{desc}: batches of {min(cfg.batch_size, len(data))} for the {left:.0f} s left, "
+                   f"a schedule of at most {iters} iterations ({cfg.epochs:g} passes over the buffer)")
     torch.manual_seed(seed)
     head = _new_head(data, centre, cfg)
-    left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
-    curve = _fit(data, head, cfg, iters, progress, desc, seconds=left)
+    curve = _fit(data, head, cfg, iters, progress, desc, seconds=left, clock=clock)
     if data.white is not None:
         head.inp = fold_into_linear(head.inp, data.white, data.channels)
     head.eval().requires_grad_(False)
     return head, curve
-
-
-def budget_iterations(seconds: float, per_iteration: float, n: int, cfg: MappingConfig) -> int:
-    """Head iterations that fit in `seconds`, at most `epochs` passes over an n-feature buffer
-    (a fast machine stops there rather than overfit); `max_iterations` does not apply."""
-    return max(1, min(epoch_iterations(n, cfg), int(seconds / max(per_iteration, 1e-9))))
 
 
 def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) -> float:
