@@ -11,8 +11,8 @@ A method is CURVE=PRESET[,FIELD=VALUE...]: runs with the same CURVE name are the
 one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
 --out/scenes); --folder NAME=DIR is any ACE-layout SCENE (train/ + test/), e.g. a real capture
 written by `acesel-export --holdout-every N`. Real captures are in their own units: their rows
-give errors as a share of the mapping cameras' spread, and "within 5 cm" reads as "within
-1 % of the spread". Each finished run is kept in --out/runs/*.json and reused when rerun, so
+give errors as a share of the mapping cameras' spread: "within 5 cm" reads as "within 1 % of
+the spread", "within 10 cm" as 2 % (`med_pct_spread`: the median in per cent of it). Each finished run is kept in --out/runs/*.json and reused when rerun, so
 an interrupted benchmark resumes. Writes curve.csv, curve.md and curve.png into --out.
 Wall times are this machine's: run nothing else beside it, or say so.
 """
@@ -61,6 +61,22 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
     t0 = time.time()
     s = train_map(train, map_path, cfg, progress=True, plots_dir=map_path.parent / f"{map_path.stem}_plots")
     map_s = time.time() - t0
+    return {"scene": scene.name, "curve": curve, "preset": pname,
+            "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
+            "frames_train": len(train), "map_s": round(map_s, 1),
+            "attention_s": s["time_s"]["attention"], "fill_s": s["time_s"]["buffer"],
+            "head_s": s["time_s"]["heads"], "buffer": s["buffer"],
+            "iterations": max(h["iterations"] for h in s["heads"]),
+            "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
+            "map_mb": round(s["map_bytes"] / 1e6, 2), **score(scene, metric, map_path, device)}
+
+
+def score(scene: Path, metric: bool, map_path: Path, device: str = "auto") -> dict:
+    """A map's accuracy on the scene's test split. Real captures are in their own units: there
+    a "cm" is 0.2 % of the mapping cameras' spread, so 5 cm reads as 1 % of the spread and
+    10 cm as 2 %, and `med_pct_spread` is the median translation error in per cent of it."""
+    train = read_ace_folder(scene, "train")
+    test = read_ace_folder(scene, "test", require_poses=True)
     loc = Localizer(map_path, device=device)
     errs, times = [], []
     for f in test:
@@ -68,25 +84,19 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
         times.append(r.time_ms)
         errs.append(pose_error(r.pose, f.pose) if r.ok else (np.inf, np.inf))
     rot, tr = np.array(errs).T
-    unit = 1.0 if metric else 100.0 * spread(train)  # "cm" = 1 % of the spread for real captures
-    tr_cm = tr * 100.0 / unit
+    size = spread(train)
+    tr_cm = tr * 100.0 if metric else tr / (0.002 * size)
     n = len(errs)
-    return {"scene": scene.name, "curve": curve, "preset": pname, "device": str(loc.device),
-            "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
-            "frames_train": len(train), "frames_test": n, "map_s": round(map_s, 1),
-            "attention_s": s["time_s"]["attention"], "fill_s": s["time_s"]["buffer"],
-            "head_s": s["time_s"]["heads"], "buffer": s["buffer"],
-            "iterations": max(h["iterations"] for h in s["heads"]),
-            "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
-            "map_mb": round(s["map_bytes"] / 1e6, 2),
+    return {"device": str(loc.device), "frames_test": n,
             "pct_5cm5deg": round(100.0 * np.sum((tr_cm < 5) & (rot < 5)) / n, 1),
             "pct_10cm5deg": round(100.0 * np.sum((tr_cm < 10) & (rot < 5)) / n, 1),
             "med_cm": round(float(np.median(tr_cm)), 2), "med_deg": round(float(np.median(rot)), 3),
+            "med_pct_spread": round(float(np.median(tr)) * 100.0 / size, 3),
             "query_ms": round(float(np.median(times)), 1)}
 
 
 COLUMNS = ["scene", "curve", "preset", "settings", "device", "map_s", "attention_s", "fill_s", "head_s", "buffer", "iterations",
-           "batch_in10", "pct_5cm5deg", "pct_10cm5deg", "med_cm", "med_deg", "query_ms", "map_mb"]
+           "batch_in10", "pct_5cm5deg", "pct_10cm5deg", "med_cm", "med_deg", "med_pct_spread", "query_ms", "map_mb"]
 
 
 def write_report(rows: list[dict], out: Path) -> None:
@@ -138,6 +148,8 @@ def _main(argv) -> int:
     p.add_argument("--scenes-dir", default=None, help="where generated scenes live (default: OUT/scenes)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--rescore", action="store_true",
+                   help="score finished runs again from their saved maps (timings kept)")
     args = p.parse_args(argv)
     out = Path(args.out)
     methods = [parse_method(m) for m in args.method]
@@ -154,8 +166,12 @@ def _main(argv) -> int:
         key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
         cache = out / "runs" / f"{key}.json"
         if cache.is_file():
-            rows.append(json.loads(cache.read_text()))
-            print(f"[{i}/{len(plan)}] {key}: reused", flush=True)
+            row = json.loads(cache.read_text())
+            if args.rescore:
+                row.update(score(sc, metric, out / "maps" / f"{key}.acesel", args.device))
+                write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
+            rows.append(row)
+            print(f"[{i}/{len(plan)}] {key}: {'rescored' if args.rescore else 'reused'}", flush=True)
             continue
         if args.report_only:
             continue

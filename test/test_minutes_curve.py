@@ -1,0 +1,44 @@
+"""The minutes curve's scoring: metres for generated scenes, shares of the camera spread for
+real captures (5 "cm" = 1 % of the spread, 10 = 2 %)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from acesel_lab.diagnostics import minutes_curve as mc
+
+
+def _frame(x: float):
+    pose = np.eye(4)
+    pose[0, 3] = x
+    return SimpleNamespace(pose=pose, K=np.eye(3), load_image=lambda: np.zeros((4, 4), np.uint8))
+
+
+def test_score_reads_real_captures_in_shares_of_the_spread(monkeypatch):
+    train = [_frame(-10.0), _frame(10.0)]  # spread 10 units
+    test = [_frame(0.0), _frame(1.0), _frame(2.0)]
+    offsets = iter([0.05, 0.15, 0.5] * 2)  # translation errors, in scene units
+
+    class FakeLocalizer:
+        device = "cpu"
+
+        def __init__(self, *a, **k):
+            pass
+
+    def localize(self, image, K, _it=offsets, _frames=iter(test * 2)):
+        f = next(_frames)
+        pose = f.pose.copy()
+        pose[1, 3] += next(_it)
+        return SimpleNamespace(ok=True, pose=pose, time_ms=1.0)
+
+    FakeLocalizer.localize = localize
+    monkeypatch.setattr(mc, "Localizer", FakeLocalizer)
+    monkeypatch.setattr(mc, "read_ace_folder", lambda scene, split, **k: train if split == "train" else test)
+    real = mc.score(None, False, None)
+    # 0.05 / 0.15 / 0.5 units of a 10-unit spread are 0.5 / 1.5 / 5 %: one within 1 %, two within 2 %
+    assert (real["pct_5cm5deg"], real["pct_10cm5deg"]) == (33.3, 66.7)
+    assert real["med_pct_spread"] == 1.5 and real["med_cm"] == 7.5
+    metric = mc.score(None, True, None)  # the same errors in metres: 5, 15, 50 cm
+    assert (metric["pct_5cm5deg"], metric["pct_10cm5deg"]) == (0.0, 33.3)
+    assert metric["med_cm"] == 15.0
