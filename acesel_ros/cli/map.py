@@ -32,8 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "--set max_iterations=8100 --set epochs=60; nested fields as "
                         "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2")
     p.add_argument("--minutes", type=float, default=None, metavar="N",
-                   help="wall-clock budget of the whole run: the buffer and the head iterations are "
-                        "sized from the speed measured on this machine (default: the preset's)")
+                   help="wall-clock budget of the whole run: the buffer fills for a share of it and "
+                        "the head trains as many iterations as fit in the rest (default: the preset's)")
     p.add_argument("--heads", type=int, default=1, help="ensemble: K heads over K regions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-depth", action="store_true", help="ignore depth/ even when present")

@@ -5,8 +5,8 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
   CPU: a 1.2 M-feature buffer and 2700 iterations of the paper's 512-wide head (a 3.2 MB map).
 - `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
-  head on whitened features with batch 2048, its iteration count sized from the speed measured
-  on the machine (docs/method.md, "Head training under a time budget"). On 80-frame rooms it
+  head on whitened features with batch 2048 for as many iterations as fit in the rest
+  (docs/method.md, "Head training under a time budget"). On 80-frame rooms it
   maps in 42-49 % of `cpu_wide`'s time, level within 10 cm / 5° and behind within 5 cm / 5°.
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
@@ -74,8 +74,8 @@ class MappingConfig:
     attention_entropy: float = 0.05
     # wall-clock budget of the whole mapping run (0 = none: the buffer and iterations above).
     # With one, the buffer fills for `fill_share` of the time left after the attention warm-up
-    # (at most `buffer_size`), and the head trains for what then remains, its iteration count
-    # set from the speed measured on this machine (at most `epochs` passes over the buffer)
+    # (at most `buffer_size`), and the head trains for what then remains, as many iterations as
+    # fit on this machine (at most `epochs` passes over the buffer)
     minutes: float = 0.0
     fill_share: float = 0.3
     # and it stops earlier once the head could no longer pass over the buffer this many times
