@@ -12,7 +12,8 @@ from acesel_lab.diagnostics import minutes_curve as mc
 def _frame(x: float):
     pose = np.eye(4)
     pose[0, 3] = x
-    return SimpleNamespace(pose=pose, K=np.eye(3), load_image=lambda: np.zeros((4, 4), np.uint8))
+    return SimpleNamespace(name=f"f{x:g}", pose=pose, K=np.eye(3),
+                           load_image=lambda: np.zeros((4, 4), np.uint8))
 
 
 def test_score_reads_real_captures_in_shares_of_the_spread(monkeypatch):
@@ -30,7 +31,7 @@ def test_score_reads_real_captures_in_shares_of_the_spread(monkeypatch):
         f = next(_frames)
         pose = f.pose.copy()
         pose[1, 3] += next(_it)
-        return SimpleNamespace(ok=True, pose=pose, time_ms=1.0)
+        return SimpleNamespace(ok=True, pose=pose, inliers=100, time_ms=1.0, timings={})
 
     FakeLocalizer.localize = localize
     monkeypatch.setattr(mc, "Localizer", FakeLocalizer)

@@ -211,7 +211,7 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
                           blocks=cfg.head_blocks, centre=centre).to(data.feats.device)
 
 
-PROBE_ITERATIONS = 8  # timed iterations that size a time-budgeted head
+PROBE_ITERATIONS = 8  # timed iterations of the head-speed probe (the budgeted fill's epoch rule)
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from acesel_ros.cli.common import run_main, settings
+from acesel_ros.cli.evaluate import evaluate, spread
 from acesel_ros.core.atomic import atomic_path, write_text_atomic
 from acesel_ros.core.config import preset
-from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -45,12 +45,6 @@ def parse_method(spec: str) -> tuple[str, str, dict]:
     if not curve or not name:
         raise SystemExit(f"--method {spec!r}: expected CURVE=PRESET[,FIELD=VALUE...]")
     return curve, name, settings(argparse.Namespace(set=fields))
-
-
-def spread(frames) -> float:
-    """Largest distance of a mapping camera from their mean position (scene units)."""
-    c = np.stack([f.pose[:3, 3] for f in frames])
-    return float(np.linalg.norm(c - c.mean(0), axis=1).max())
 
 
 def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto") -> dict:
@@ -78,13 +72,9 @@ def score(scene: Path, metric: bool, map_path: Path, device: str = "auto") -> di
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
     loc = Localizer(map_path, device=device)
-    errs, times = [], []
-    for f in test:
-        r = loc.localize(f.load_image(), f.K)
-        times.append(r.time_ms)
-        errs.append(pose_error(r.pose, f.pose) if r.ok else (np.inf, np.inf))
+    rows, errs, _ = evaluate(loc, test, progress=False)
     rot, tr = np.array(errs).T
-    size = spread(train)
+    size = spread([f.pose for f in train])
     tr_cm = tr * 100.0 if metric else tr / (0.002 * size)
     n = len(errs)
     return {"device": str(loc.device), "frames_test": n,
@@ -92,7 +82,7 @@ def score(scene: Path, metric: bool, map_path: Path, device: str = "auto") -> di
             "pct_10cm5deg": round(100.0 * np.sum((tr_cm < 10) & (rot < 5)) / n, 1),
             "med_cm": round(float(np.median(tr_cm)), 2), "med_deg": round(float(np.median(rot)), 3),
             "med_pct_spread": round(float(np.median(tr)) * 100.0 / size, 3),
-            "query_ms": round(float(np.median(times)), 1)}
+            "query_ms": round(float(np.median([r["time_ms"] for r in rows])), 1)}
 
 
 COLUMNS = ["scene", "curve", "preset", "settings", "device", "map_s", "attention_s", "fill_s", "head_s", "buffer", "iterations",
