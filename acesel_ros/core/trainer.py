@@ -193,9 +193,10 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
             target = max(target, math.ceil(iters * (now - start) / max(seconds, 1e-9)))
         target = min(target, iters)
         bar.update(target - step)
-        while step < target:
+        if step < target:  # OneCycleLR's rate is a closed form of its position: jump there at once
+            sched.last_epoch = target - 1
             sched.step()
-            step += 1
+            step = target
         if it % 10 == 0 or step == iters:
             curve.append((it, loss.item(), st["inlier10"]))
             bar.set_postfix(loss=f"{loss.item():.2f}", in10=f"{st['inlier10']:.2f}")
