@@ -17,6 +17,7 @@ import argparse
 import csv
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -53,17 +54,43 @@ def cached_buffer(scene: Path, cache: Path, cfg, encoder, device) -> Buffer:
     return buf
 
 
-def score(head, queries, solver) -> dict:
+@dataclass
+class Query:
+    """A query image encoded at the map's height: features (C x H x W), their pixels, K, true pose."""
+    feats: torch.Tensor
+    pix: np.ndarray
+    K: np.ndarray
+    pose: np.ndarray
+
+
+def encoded_queries(scene: Path, encoder, height: int, device) -> list[Query]:
+    out = []
+    for f in read_ace_folder(scene, "test"):
+        grey, K = resize_to_height(to_grey(f.load_image()), f.K, height)
+        feats = encode(encoder, grey, device)
+        out.append(Query(feats, feature_centres(*feats.shape[-2:]).reshape(-1, 2).numpy().astype(np.float64),
+                         K, f.pose))
+    return out
+
+
+def pose_shares(queries: list[Query], coords: list[torch.Tensor], solver) -> dict:
+    """Solve each query from its cells' coordinates (M x 3, or a multiple of its cells: several
+    coordinates per cell, pooled) and score: shares within 5 cm / 5 deg and 10 cm / 5 deg, medians."""
     errs = []
-    for feats, pix, K, gt in queries:
-        xyz = head.predict_map(feats).reshape(-1, 3).numpy().astype(np.float64)
-        r = solve_pose(pix, xyz, K, solver)
-        errs.append(pose_error(r.pose, gt) if r.ok else (np.inf, np.inf))
+    for q, xyz in zip(queries, coords):
+        pix = np.tile(q.pix, (len(xyz) // len(q.pix), 1))
+        r = solve_pose(pix, xyz.numpy().astype(np.float64), q.K, solver)
+        errs.append(pose_error(r.pose, q.pose) if r.ok else (np.inf, np.inf))
     rot, tr = np.array(errs).T
     n = len(errs)
-    return {"pct_5cm5deg": 100.0 * np.sum((tr < 0.05) & (rot < 5)) / n,
-            "pct_10cm5deg": 100.0 * np.sum((tr < 0.10) & (rot < 5)) / n,
-            "med_cm": float(np.median(tr) * 100), "med_deg": float(np.median(rot))}
+    return {"pct_5cm5deg": round(100.0 * np.sum((tr < 0.05) & (rot < 5)) / n, 2),
+            "pct_10cm5deg": round(100.0 * np.sum((tr < 0.10) & (rot < 5)) / n, 2),
+            "med_cm": round(float(np.median(tr) * 100), 2), "med_deg": round(float(np.median(rot)), 2)}
+
+
+def score(head, queries: list[Query], solver) -> dict:
+    with torch.no_grad():
+        return pose_shares(queries, [head.predict_map(q.feats).reshape(-1, 3) for q in queries], solver)
 
 
 def _main(argv) -> int:
@@ -87,12 +114,7 @@ def _main(argv) -> int:
     buf = cached_buffer(scene, Path(args.cache), base, encoder, device)
     print(f"buffer {len(buf)} ({time.time() - t0:.0f} s)", flush=True)
     frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(scene, "train")]
-    queries = []
-    for f in read_ace_folder(scene, "test"):
-        grey, K = resize_to_height(to_grey(f.load_image()), f.K, base.image_height)
-        feats = encode(encoder, grey, device)
-        pix = feature_centres(*feats.shape[-2:]).reshape(-1, 2).numpy().astype(np.float64)
-        queries.append((feats, pix, K, f.pose))
+    queries = encoded_queries(scene, encoder, base.image_height, device)
     recipes = []
     for spec in args.recipe:
         name, _, fields = spec.partition(":")
@@ -114,7 +136,7 @@ def _main(argv) -> int:
             row = {"scene": scene.name, "recipe": name, "settings": ",".join(f"{k}={v}" for k, v in over.items()),
                    "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
                    "train_s": round(train_s, 1), "batch_in10": round(batch10, 3),
-                   **{k: round(v, 2) for k, v in score(head, queries, SolverConfig()).items()}}
+                   **score(head, queries, SolverConfig())}
             rows.append(row)
             print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
             if args.out:
