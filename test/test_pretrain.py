@@ -190,13 +190,14 @@ def test_pretrain_resumes_exports_and_initialises(tmp_path, monkeypatch):
     monkeypatch.setattr(pretrain, "load_or_render", _small_render)
     out = tmp_path / "run"
     assert pretrain.main(["--out", str(out), "--steps", "2", "--ckpt-every", "2", *TINY]) == 0
-    assert pretrain.main(["--out", str(out), "--steps", "4", "--ckpt-every", "2",
+    assert pretrain.main(["--out", str(out), "--steps", "4", "--ckpt-every", "2", "--camera-effects", "1",
                           "--export", str(tmp_path / "enc.safetensors"), *TINY]) == 0
     rows = list(csv.DictReader(open(out / "log.csv")))
     assert [int(r["step"]) for r in rows] == [2, 4]  # resumed at 2, not restarted
     assert (out / "curve.png").stat().st_size > 0
     _, meta = load_tensors(tmp_path / "enc.safetensors")
     assert meta["steps"] == "4" and meta["textures"] == "skimage" and meta["arch"] == "fast_v0"
+    assert meta["camera_effects"] == "1.0"
     assert isinstance(load_encoder(tmp_path / "enc.safetensors")[0], FastEncoder)
     # --init with zero steps exports exactly the initial weights
     torch.manual_seed(3)

@@ -32,6 +32,7 @@ from acesel_ros.core.encoder import FastEncoder, feature_centres, normalise_grey
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.plots import save_figure
 
+from .scenes.camera_effects import camera_effects
 from .scenes.pairs import correspondences, load_or_render, photometric_augment
 
 VAL_SEED0 = 100_000
@@ -65,6 +66,10 @@ def parse_args(argv):
     p.add_argument("--init", default="",
                    help="start from these encoder weights (safetensors) with a fresh schedule, "
                         "instead of a random init (ignored when OUT/ckpt.pt exists)")
+    p.add_argument("--camera-effects", type=float, default=0.0, metavar="P",
+                   help="after the photometric jitter, apply each camera effect (vignetting, "
+                        "exposure ramp, motion blur, JPEG; scenes/camera_effects.py) with this "
+                        "probability (0 = off)")
     return p.parse_args(argv)
 
 
@@ -129,6 +134,9 @@ def batch_loss(model, scenes, rng, args, device, augment=True):
         ia, ib = scene["images"][a], scene["images"][b]
         if augment:
             ia, ib = photometric_augment(ia, rng), photometric_augment(ib, rng)
+            if args.camera_effects > 0:
+                ia, ib = (camera_effects(ia, rng, args.camera_effects),
+                          camera_effects(ib, rng, args.camera_effects))
         imgs += [ia, ib]
         metas.append((torch.from_numpy(cells).long().to(device), torch.from_numpy(pix).to(device),
                       torch.from_numpy(world).to(device)))
@@ -176,7 +184,7 @@ def card(args, step: int, t0: float) -> dict:
     return {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
             "objective": "dense InfoNCE on rendered correspondences"
                          + (f", soft targets sigma {args.soft_sigma} m" if args.soft_sigma > 0 else ""),
-            "textures": args.textures,
+            "textures": args.textures, "camera_effects": args.camera_effects,
             "init": Path(args.init).name if args.init else "random", "rooms": args.scenes}
 
 
