@@ -7,7 +7,8 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
   head on whitened features with batch 2048 for as many iterations as fit in the rest
   (docs/method.md, "Head training under a time budget"). On 80-frame rooms it
-  maps in 42-49 % of `cpu_wide`'s time, level within 10 cm / 5° and behind within 5 cm / 5°.
+  maps in 29-49 % of `cpu_wide`'s time (two machines) and is behind within 5 cm / 5°; given
+  13 minutes (70 % of `cpu_wide`'s time) it came level within 10 cm / 5°.
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
