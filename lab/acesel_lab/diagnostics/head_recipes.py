@@ -83,8 +83,8 @@ def pose_shares(queries: list[Query], coords: list[torch.Tensor], solver) -> dic
         errs.append(pose_error(r.pose, q.pose) if r.ok else (np.inf, np.inf))
     rot, tr = np.array(errs).T
     n = len(errs)
-    return {"pct_5cm5deg": round(100.0 * np.sum((tr < 0.05) & (rot < 5)) / n, 2),
-            "pct_10cm5deg": round(100.0 * np.sum((tr < 0.10) & (rot < 5)) / n, 2),
+    return {"pct_5cm5deg": round(float(100.0 * np.sum((tr < 0.05) & (rot < 5)) / n), 2),
+            "pct_10cm5deg": round(float(100.0 * np.sum((tr < 0.10) & (rot < 5)) / n), 2),
             "med_cm": round(float(np.median(tr) * 100), 2), "med_deg": round(float(np.median(rot)), 2)}
 
 
