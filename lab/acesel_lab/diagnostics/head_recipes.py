@@ -6,8 +6,8 @@
 
 The buffer (attention warm-up + fill, with the base preset's settings) is made once per scene
 and kept in --cache, so every recipe trains on the very same samples. Each recipe trains for
---seconds of wall time as the product's time budget does (`train_head(seconds=...)`: a few probe
-iterations measure the speed, the iteration count and one-cycle schedule are sized to it).
+--seconds of wall time as the product's time budget does (`train_head(seconds=...)`: the one-cycle
+schedule advances with the clock, so the iterations are whatever fits in that time).
 Each head is scored on SCENE/test with the product's solver: share within 5 cm / 5 deg and
 10 cm / 5 deg, median errors, and the head's batch accuracy (within 10 px) at the end.
 """
