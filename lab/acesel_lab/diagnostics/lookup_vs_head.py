@@ -48,21 +48,19 @@ class Lookup:
     white: Whitening
     dims: int
 
-    def keys(self, feats: torch.Tensor) -> torch.Tensor:
-        """Raw M x C features -> M x d unit-length keys comparable with `feats`."""
-        return F.normalize(self.white.apply(feats)[:, :self.dims], dim=1)
-
-    def __call__(self, feats: torch.Tensor, chunk: int = 1024) -> torch.Tensor:
+    def __call__(self, feats: torch.Tensor) -> torch.Tensor:
         """Raw M x C features -> M x 3: the coordinate of each one's most similar row."""
-        q = self.keys(feats)
-        best = torch.cat([(q[s:s + chunk] @ self.feats.T).argmax(1) for s in range(0, len(q), chunk)])
-        return self.coords[best]
+        return self.coords[_nearest(_keys(feats, self.white, self.dims), self.feats, chunk=1024)]
+
+
+def _keys(feats: torch.Tensor, white: Whitening, dims: int) -> torch.Tensor:
+    """Raw M x C features -> M x dims unit-length whitened keys (what a lookup compares)."""
+    return F.normalize(white.apply(feats)[:, :dims], dim=1)
 
 
 def row_lookup(buf: Buffer, rows: torch.Tensor, coords: torch.Tensor, white: Whitening, dims: int) -> Lookup:
     """A lookup over the given buffer rows, with the given N x 3 coordinates for them."""
-    feats = F.normalize(white.apply(buf.feats[rows])[:, :dims], dim=1)
-    return Lookup(feats, coords, white, dims)
+    return Lookup(_keys(buf.feats[rows], white, dims), coords, white, dims)
 
 
 def code_lookup(buf: Buffer, k: int, white: Whitening, dims: int, iters: int = 12, seed: int = 0) -> Lookup:
@@ -70,7 +68,7 @@ def code_lookup(buf: Buffer, k: int, white: Whitening, dims: int, iters: int = 1
     g = torch.Generator().manual_seed(seed)
     valid = torch.nonzero(buf.gt_valid).reshape(-1)
     sub = valid[torch.randperm(len(valid), generator=g)[:min(len(valid), 50 * k, 400_000)]]
-    x = F.normalize(white.apply(buf.feats[sub])[:, :dims], dim=1)
+    x = _keys(buf.feats[sub], white, dims)
     centres = x[torch.randperm(len(x), generator=g)[:k]].clone()
     for _ in range(iters):
         a = _nearest(x, centres)
@@ -82,6 +80,7 @@ def code_lookup(buf: Buffer, k: int, white: Whitening, dims: int, iters: int = 1
 
 
 def _nearest(x: torch.Tensor, centres: torch.Tensor, chunk: int = 65536) -> torch.Tensor:
+    """For each row of x, the index of its most similar row of `centres` (dot product)."""
     return torch.cat([(x[s:s + chunk] @ centres.T).argmax(1) for s in range(0, len(x), chunk)])
 
 
@@ -133,7 +132,7 @@ def _main(argv) -> int:
             ms = 1e3 * (time.perf_counter() - t) / max(1, len(queries))
             print(f"{name} ({ms:.0f} ms per query):", pose_shares(queries, looked, solver), flush=True)
             pooled = [torch.cat([h, lk]) for h, lk in zip(by_head, looked)]
-            print(f"  pooled with the head:", pose_shares(queries, pooled, solver), flush=True)
+            print("  pooled with the head:", pose_shares(queries, pooled, solver), flush=True)
     return 0
 
 
