@@ -151,6 +151,34 @@ def grey(value0: int, value1: int, h: int = 48, w: int = 64) -> np.ndarray:
     return img
 
 
+_TRANSITION_GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive",
+                    "cleanup": "unconfigured", "shutdown": "finalized"}
+
+
+class _Resending:
+    """A service call sent again every `resend_s` seconds until one send is answered."""
+
+    def __init__(self, cli, request, resend_s: float | None):
+        self._cli, self._request, self._resend_s = cli, request, resend_s
+        self._futures = [cli.call_async(request)]
+        self._sent = time.monotonic()
+
+    def done(self) -> bool:
+        if any(f.done() for f in self._futures):
+            return True
+        if self._resend_s is not None and time.monotonic() - self._sent >= self._resend_s:
+            self._futures.append(self._cli.call_async(self._request))
+            self._sent = time.monotonic()
+        return False
+
+    @property
+    def sends(self) -> int:
+        return len(self._futures)
+
+    def result(self):
+        return next(f.result() for f in self._futures if f.done())
+
+
 class Client:
     """Test-side ROS node: publishes to the node under test, records what it publishes."""
 
@@ -172,6 +200,7 @@ class Client:
                                       context=self.ctx)
         self.ns = namespace
         self.lock = threading.Lock()
+        self._services = {}
         self.poses, self.poses_cov, self.diagnostics, self.initialposes = [], [], [], []
         img_topic = image_topic or f"{namespace}/image"
         if compressed:
@@ -237,25 +266,38 @@ class Client:
         return wait_until(lambda: self.image_pub.get_subscription_count() > 0
                           and self.info_pub.get_subscription_count() > 0, timeout)
 
-    def call(self, srv_type, name: str, request, timeout: float = 10.0):
-        """Call a service of the node under test; None if it is not there or no answer."""
-        cli = self.node.create_client(srv_type, name)
-        try:
-            if not cli.wait_for_service(timeout_sec=timeout):
-                return None
-            future = cli.call_async(request)
-            wait_until(future.done, timeout)
-            return future.result() if future.done() else None
-        finally:
-            self.node.destroy_client(cli)
+    # Services. A DDS server answers only once it has matched this client's reply reader; Fast
+    # DDS waits 100 ms for that and then drops the answer ("client will not receive response").
+    # On two busy cores the first call on a new client can lose its answer so. Clients are kept
+    # per service, and a request with no answer after `resend_s` is sent again; the lifecycle
+    # transitions, which are not idempotent, are checked against the node's state instead.
+    def _service(self, srv_type, name: str, timeout: float):
+        key = (srv_type, name)
+        cli = self._services.get(key)
+        if cli is None:
+            cli = self._services[key] = self.node.create_client(srv_type, name)
+        return cli if cli.wait_for_service(timeout_sec=timeout) else None
 
-    def call_async(self, srv_type, name: str, request, timeout: float = 10.0):
-        """Start a service call; the future (the client stays alive with it)."""
-        cli = self.node.create_client(srv_type, name)
-        assert cli.wait_for_service(timeout_sec=timeout), f"no service {name}"
-        future = cli.call_async(request)
-        future.client = cli
-        return future
+    def call(self, srv_type, name: str, request, timeout: float = 10.0,
+             resend_s: float | None = 2.0):
+        """Call a service of the node under test; None if it is not there or no answer.
+        `resend_s`: send the request again after so many seconds without an answer (None:
+        once only)."""
+        future = self.call_async(srv_type, name, request, timeout, resend_s, must=False)
+        if future is None:
+            return None
+        wait_until(future.done, timeout)
+        return future.result() if future.done() else None
+
+    def call_async(self, srv_type, name: str, request, timeout: float = 10.0,
+                   resend_s: float | None = 3.0, must: bool = True):
+        """Start a service call; a future-like object with done() and result(), answered by
+        the first of the sends to be answered."""
+        cli = self._service(srv_type, name, timeout)
+        if cli is None:
+            assert not must, f"no service {name}"
+            return None
+        return _Resending(cli, request, resend_s)
 
     def lifecycle_state(self, node: str, timeout: float = 10.0) -> str | None:
         """Label of `node`'s lifecycle state (lifecycle_msgs/srv/GetState), None if no answer."""
@@ -265,12 +307,29 @@ class Client:
 
     def change_state(self, node: str, transition: str, timeout: float = 30.0) -> bool | None:
         """lifecycle_msgs/srv/ChangeState by transition label ('configure', 'activate', ...):
-        the response's success, None if no answer."""
+        the response's success, None if no answer. An answer lost in discovery is told from a
+        slow transition by the node's state: reached (True), still in transition (wait), or
+        unchanged (the request is sent again: a refused transition is refused again)."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
         req = ChangeState.Request(transition=Transition(label=transition))
-        r = self.call(ChangeState, f"{node}/change_state", req, timeout)
-        return None if r is None else r.success
+        deadline = time.monotonic() + timeout
+        future = self.call_async(ChangeState, f"{node}/change_state", req, timeout,
+                                 resend_s=None, must=False)
+        if future is None:
+            return None
+        while not wait_until(future.done, min(2.0, max(deadline - time.monotonic(), 0.0))):
+            if time.monotonic() >= deadline:
+                return None
+            state = self.lifecycle_state(node, max(deadline - time.monotonic(), 0.1))
+            if state == _TRANSITION_GOAL.get(transition):
+                return True
+            if state is not None and not state.endswith("ing"):  # never arrived: again
+                future = self.call_async(ChangeState, f"{node}/change_state", req, timeout,
+                                         resend_s=None, must=False)
+                if future is None:
+                    return None
+        return future.result().success
 
     def set_parameters(self, node: str, timeout: float = 10.0, **values):
         """rcl_interfaces SetParameters; the list of SetParametersResult."""

@@ -260,11 +260,10 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
     with running(tmp_path) as (proc, client):
         node_name = f"{client.ns}/localizer"
         names = sorted(declared)
-        get = client.node.create_client(GetParameters, f"{node_name}/get_parameters")
-        desc = client.node.create_client(DescribeParameters, f"{node_name}/describe_parameters")
-        assert get.wait_for_service(timeout_sec=10) and desc.wait_for_service(timeout_sec=10)
-        values = get.call(GetParameters.Request(names=names), timeout_sec=10).values
-        described = desc.call(DescribeParameters.Request(names=names), timeout_sec=10)
+        values = client.call(GetParameters, f"{node_name}/get_parameters",
+                             GetParameters.Request(names=names)).values
+        described = client.call(DescribeParameters, f"{node_name}/describe_parameters",
+                                DescribeParameters.Request(names=names))
         from rclpy.parameter import parameter_value_to_python
         got = dict(zip(names, (parameter_value_to_python(v) for v in values)))
         for name in ("camera_to_base", "map_alignment"):
@@ -275,13 +274,11 @@ def test_declared_defaults_equal_config_yaml_and_have_descriptions(tmp_path):
         # max_rate_hz may change at run time (validated); map_path is read-only
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
-        setp = client.node.create_client(SetParameters, f"{node_name}/set_parameters")
-        assert setp.wait_for_service(timeout_sec=10)
         req = SetParameters.Request(parameters=[
             Parameter("max_rate_hz", value=2.5).to_parameter_msg(),
             Parameter("max_rate_hz", value=-1.0).to_parameter_msg(),
             Parameter("map_path", value="other.acesel").to_parameter_msg()])
-        results = setp.call(req, timeout_sec=10).results
+        results = client.call(SetParameters, f"{node_name}/set_parameters", req).results
         assert [r.successful for r in results] == [True, False, False], results
         assert "max_rate_hz must be a number >= 0" in results[1].reason
         assert "map_path can only be changed while the node is unconfigured" in results[2].reason

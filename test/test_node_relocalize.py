@@ -71,7 +71,8 @@ def streaming(client, inliers, value1=9, period=0.05):
 
 
 def trigger(client, name, timeout=15.0):
-    fut = client.call_async(Trigger, name, Trigger.Request())
+    # sent again after 6 s without an answer: longer than the node's default 5-s wait for a pose
+    fut = client.call_async(Trigger, name, Trigger.Request(), resend_s=6.0)
     assert wait_until(fut.done, timeout), "no answer from ~/relocalize"
     return fut.result()
 
