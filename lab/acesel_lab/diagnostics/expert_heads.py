@@ -1,0 +1,164 @@
+"""Expert heads: E heads behind one shared input layer, each feature routed to the head of its
+k-means cluster (in the whitened feature space), so a sample costs what one head costs while
+the model holds E times the parameters. Compared with one head at equal training time.
+
+    python -m acesel_lab.diagnostics.expert_heads --scene SCENE --experts 1,4,8 --seconds 170 [--out CSV]
+
+The buffer is `head_recipes`' cached one (base preset `cpu_wide`); every head is the `budget`
+recipe (256 wide, whitened to 128 dimensions, batch 2048) trained by the product's
+`train_head` for --seconds, with `--experts 1` the product's own head.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from acesel_ros.cli.common import run_main
+from acesel_ros.core import trainer
+from acesel_ros.core.config import preset
+from acesel_ros.core.encoder import load_encoder
+from acesel_ros.core.head import RegressionHead, _Block
+from acesel_ros.core.prepared import prepare
+from acesel_ros.core.solver import SolverConfig
+from acesel_ros.data.ace_layout import read_ace_folder
+
+from .head_recipes import cached_buffer, encoded_queries, score
+
+KMEANS_ROWS = 60_000
+
+
+class _Expert(nn.Module):
+    """A RegressionHead without its input layer and centre: blocks, then three output layers."""
+
+    def __init__(self, width: int, blocks: int):
+        super().__init__()
+        self.blocks = nn.Sequential(*[_Block(width) for _ in range(blocks)])
+        self.fc1, self.fc2, self.fc3 = nn.Linear(width, width), nn.Linear(width, width), nn.Linear(width, 4)
+
+    def forward(self, h):
+        return self.fc3(F.relu(self.fc2(F.relu(self.fc1(self.blocks(h))))))
+
+
+class ExpertHead(nn.Module):
+    """Shared input layer, then the expert of each row's nearest centre. Routing reads whitened
+    rows (d columns) as they are and whitens raw ones (C columns), so the trainer may fold the
+    whitening into `inp` afterwards, as it does for one head."""
+    W_MIN = RegressionHead.W_MIN
+
+    def __init__(self, width: int, blocks: int, centre, centres: torch.Tensor, mean: torch.Tensor,
+                 proj: torch.Tensor):
+        super().__init__()
+        self.inp = nn.Linear(proj.shape[0], width)
+        self.experts = nn.ModuleList(_Expert(width, blocks) for _ in range(len(centres)))
+        self.register_buffer("centre", torch.as_tensor(centre, dtype=torch.float32).reshape(3))
+        self.register_buffer("centres", centres.float())
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("proj", proj.float())
+        self.fc3 = self.experts[0].fc3  # predict_map reads the head's dtype here
+
+    def route(self, f: torch.Tensor) -> torch.Tensor:
+        z = f.float() if f.shape[1] == self.proj.shape[0] else (f.float() - self.mean) @ self.proj.T
+        return torch.cdist(z, self.centres).argmin(1)
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        h, expert = F.relu(self.inp(f)), self.route(f)
+        rows, outs = [], []
+        for e, ex in enumerate(self.experts):
+            idx = (expert == e).nonzero().squeeze(1)
+            if len(idx):
+                rows.append(idx)
+                outs.append(ex(h[idx]))
+        x = torch.cat(outs)[torch.argsort(torch.cat(rows))]
+        return x[:, :3] / (F.softplus(x[:, 3:4]) + self.W_MIN) + self.centre
+
+    predict_map = RegressionHead.predict_map
+
+
+def kmeans_rows(rows: torch.Tensor, k: int, iters: int = 25, seed: int = 0) -> torch.Tensor:
+    """k centres of N x d rows: k-means++ seeding, then Lloyd's iterations."""
+    g = torch.Generator().manual_seed(seed)
+    centres = rows[torch.randint(len(rows), (1,), generator=g)].clone()
+    for _ in range(1, k):
+        d2 = torch.cdist(rows, centres).min(1).values.square()
+        pick = torch.multinomial(d2 / d2.sum(), 1, generator=g) if d2.sum() > 0 else torch.zeros(1, dtype=torch.long)
+        centres = torch.cat([centres, rows[pick]])
+    for _ in range(iters):
+        label = torch.cdist(rows, centres).argmin(1)
+        for e in range(k):
+            if (label == e).any():
+                centres[e] = rows[label == e].mean(0)
+    return centres
+
+
+def expert_head_factory(experts: int):
+    """A replacement for the trainer's head constructor that builds an ExpertHead (whitened
+    configs only: the routing space is the whitening's)."""
+    def new_head(data, centre, cfg):
+        if experts <= 1:
+            return RegressionHead(in_channels=data.white.dims, width=cfg.head_width,
+                                  blocks=cfg.head_blocks, centre=centre)
+        g = torch.Generator().manual_seed(0)
+        rows = data.feats[torch.randperm(len(data), generator=g)[:KMEANS_ROWS]].float()
+        return ExpertHead(cfg.head_width, cfg.head_blocks, centre, kmeans_rows(rows, experts),
+                          data.white.mean, data.white.proj)
+    return new_head
+
+
+def _main(argv) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", required=True)
+    p.add_argument("--experts", default="1,8", help="comma list of expert counts (1 = one head)")
+    p.add_argument("--seconds", type=float, required=True)
+    p.add_argument("--cache", default="runs/head_cache")
+    p.add_argument("--out", default=None, help="CSV of the rows (appended)")
+    args = p.parse_args(argv)
+    device, scene = torch.device("cpu"), Path(args.scene)
+    base = preset("cpu_wide")
+    encoder, _ = load_encoder(None, device)
+    buf = cached_buffer(scene, Path(args.cache), base, encoder, device)
+    frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(scene, "train")]
+    queries = encoded_queries(scene, encoder, base.image_height, device)
+    centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
+    cfg = preset("cpu_wide", head_width=256, whiten_dims=128, batch_size=2048, epochs=1e9)
+    product_head = trainer._new_head
+    for experts in [int(e) for e in args.experts.split(",")]:
+        trainer._new_head = expert_head_factory(experts)
+        try:
+            t = time.perf_counter()
+            head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(0),
+                                             seconds=args.seconds)
+            train_s = time.perf_counter() - t
+        finally:
+            trainer._new_head = product_head
+        iters = curve[-1][0] + 1
+        row = {"scene": scene.name, "experts": experts, "iterations": iters,
+               "ms_per_it": round(1e3 * train_s / iters, 1), "train_s": round(train_s, 1),
+               "batch_in10": round(float(np.mean([c[2] for c in curve[-10:]])), 3),
+               **score(head, queries, SolverConfig())}
+        print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+        if args.out:
+            out = Path(args.out)
+            new = not out.is_file()
+            out.parent.mkdir(parents=True, exist_ok=True)
+            with out.open("a", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(row))
+                if new:
+                    w.writeheader()
+                w.writerow(row)
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_main("expert_heads", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
