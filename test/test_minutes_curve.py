@@ -43,3 +43,31 @@ def test_score_reads_real_captures_in_shares_of_the_spread(monkeypatch):
     metric = mc.score(None, True, None)  # the same errors in metres: 5, 15, 50 cm
     assert (metric["pct_5cm5deg"], metric["pct_10cm5deg"]) == (0.0, 33.3)
     assert metric["med_cm"] == 15.0
+
+
+def test_score_applies_the_query_transform_to_grey_query_images_only(monkeypatch):
+    from acesel_ros.core.frames import Frame
+    pose = np.eye(4)
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    rgb[..., 1] = 100  # green: grey 59 (0.587 * 100, rounded)
+    train = [Frame("a", np.eye(3), pose, lambda: rgb), Frame("b", np.eye(3), pose + 0, lambda: rgb)]
+    train[1].pose[0, 3] = 1.0
+    test = [Frame("q", np.eye(3), pose, lambda: rgb)]
+    seen = []
+
+    class FakeLocalizer:
+        device = "cpu"
+
+        def __init__(self, *a, **k):
+            pass
+
+        def localize(self, image, K):
+            seen.append(image)
+            return SimpleNamespace(ok=True, pose=pose, inliers=100, time_ms=1.0, timings={})
+
+    monkeypatch.setattr(mc, "Localizer", FakeLocalizer)
+    monkeypatch.setattr(mc, "read_ace_folder", lambda scene, split, **k: train if split == "train" else test)
+    mc.score(None, False, None, transform=lambda g: 255 - g)
+    assert seen[0].shape == (4, 6) and int(seen[0][0, 0]) == 255 - 59
+    mc.score(None, False, None)
+    assert seen[1].shape == (4, 6, 3)  # no transform: the image as read

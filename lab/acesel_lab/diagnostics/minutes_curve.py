@@ -24,6 +24,7 @@ import io
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,7 @@ from acesel_ros.cli.common import run_main, settings
 from acesel_ros.cli.evaluate import evaluate, spread
 from acesel_ros.core.atomic import atomic_path, write_text_atomic
 from acesel_ros.core.config import preset
+from acesel_ros.core.frames import to_grey
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -65,12 +67,15 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
             "map_mb": round(s["map_bytes"] / 1e6, 2), **score(scene, metric, map_path, device)}
 
 
-def score(scene: Path, metric: bool, map_path: Path, device: str = "auto") -> dict:
+def score(scene: Path, metric: bool, map_path: Path, device: str = "auto", transform=None) -> dict:
     """A map's accuracy on the scene's test split. Real captures are in their own units: there
     a "cm" is 0.2 % of the mapping cameras' spread, so 5 cm reads as 1 % of the spread and
-    10 cm as 2 %, and `med_pct_spread` is the median translation error in per cent of it."""
+    10 cm as 2 %, and `med_pct_spread` is the median translation error in per cent of it.
+    `transform`, if given, is applied to every query image (uint8 grey) before localizing."""
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
+    if transform is not None:
+        test = [replace(f, load_image=lambda f=f: transform(to_grey(f.load_image()))) for f in test]
     loc = Localizer(map_path, device=device)
     rows, errs, _ = evaluate(loc, test, progress=False)
     rot, tr = np.array(errs).T
