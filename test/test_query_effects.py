@@ -11,7 +11,7 @@ def test_one_scored_row_per_effect_each_with_its_transform(monkeypatch, capsys):
     img = (np.arange(120 * 160) % 251).astype(np.uint8).reshape(120, 160)
     seen = []
 
-    def fake_score(scene, metric, map_path, device, transform=None):
+    def fake_score(scene, metric, map_path, device, transform=None, encoder=None):
         seen.append(transform(img))
         return {"pct_5cm5deg": 50.0, "pct_10cm5deg": 75.0, "med_pct_spread": 1.25, "med_cm": 6.0,
                 "med_deg": 0.5}

@@ -11,7 +11,6 @@ recipe (256 wide, whitened to 128 dimensions, batch 2048) trained by the product
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -30,7 +29,7 @@ from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig
 from acesel_ros.data.ace_layout import read_ace_folder
 
-from .head_recipes import cached_buffer, encoded_queries, score
+from .head_recipes import cached_buffer, encoded_queries, report, score
 
 KMEANS_ROWS = 60_000
 
@@ -143,16 +142,7 @@ def _main(argv) -> int:
                "ms_per_it": round(1e3 * train_s / iters, 1), "train_s": round(train_s, 1),
                "batch_in10": round(float(np.mean([c[2] for c in curve[-10:]])), 3),
                **score(head, queries, SolverConfig())}
-        print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
-        if args.out:
-            out = Path(args.out)
-            new = not out.is_file()
-            out.parent.mkdir(parents=True, exist_ok=True)
-            with out.open("a", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(row))
-                if new:
-                    w.writeheader()
-                w.writerow(row)
+        report(row, args.out)
     return 0
 
 

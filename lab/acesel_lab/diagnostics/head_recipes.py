@@ -123,7 +123,6 @@ def _main(argv) -> int:
         over = settings(argparse.Namespace(set=[f for f in items if not f.startswith("its=")]))
         recipes.append((name, over, its[0] if its else None))
     centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
-    rows = []
     for seed in [int(s) for s in args.seeds.split(",")]:
         for name, over, its in recipes:
             cfg = preset(args.base, **over, epochs=1e9)
@@ -137,18 +136,24 @@ def _main(argv) -> int:
                    "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
                    "train_s": round(train_s, 1), "batch_in10": round(batch10, 3),
                    **score(head, queries, SolverConfig())}
-            rows.append(row)
-            print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
-            if args.out:
-                out = Path(args.out)
-                new = not out.is_file()
-                out.parent.mkdir(parents=True, exist_ok=True)
-                with out.open("a", newline="") as fh:
-                    w = csv.DictWriter(fh, fieldnames=list(row))
-                    if new:
-                        w.writeheader()
-                    w.writerow(row)
+            report(row, args.out)
     return 0
+
+
+def report(row: dict, out: str | None) -> None:
+    """Print a result row as key=value pairs and append it to the CSV `out` (if given; the
+    header is written with the first row)."""
+    print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+    if not out:
+        return
+    path = Path(out)
+    new = not path.is_file()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
 
 
 def main(argv=None) -> int:

@@ -67,16 +67,18 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
             "map_mb": round(s["map_bytes"] / 1e6, 2), **score(scene, metric, map_path, device)}
 
 
-def score(scene: Path, metric: bool, map_path: Path, device: str = "auto", transform=None) -> dict:
+def score(scene: Path, metric: bool, map_path: Path, device: str = "auto", transform=None,
+          encoder=None) -> dict:
     """A map's accuracy on the scene's test split. Real captures are in their own units: there
     a "cm" is 0.2 % of the mapping cameras' spread, so 5 cm reads as 1 % of the spread and
     10 cm as 2 %, and `med_pct_spread` is the median translation error in per cent of it.
-    `transform`, if given, is applied to every query image (uint8 grey) before localizing."""
+    `transform`, if given, is applied to every query image (uint8 grey) before localizing;
+    `encoder`: the map's encoder weights when not the shipped one."""
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
     if transform is not None:
         test = [replace(f, load_image=lambda f=f: transform(to_grey(f.load_image()))) for f in test]
-    loc = Localizer(map_path, device=device)
+    loc = Localizer(map_path, encoder_path=encoder, device=device)
     rows, errs, _ = evaluate(loc, test, progress=False)
     rot, tr = np.array(errs).T
     size = spread([f.pose for f in train])

@@ -7,7 +7,7 @@ encoder and head are not robust to, so pretraining or mapping with it may help; 
 nothing need not be modelled. Scored as `minutes_curve` scores (real captures in per cent of the
 mapping cameras' spread unless --metric).
 
-    python -m acesel_lab.diagnostics.query_effects --map MAP --scene runs/real/fox [--metric]
+    python -m acesel_lab.diagnostics.query_effects --map MAP --scene runs/real/fox [--metric] [--encoder E]
 """
 from __future__ import annotations
 
@@ -49,13 +49,15 @@ def _main(argv) -> int:
     p.add_argument("--map", required=True)
     p.add_argument("--scene", required=True, help="ACE-layout folder with a test split")
     p.add_argument("--metric", action="store_true", help="the scene is in metres (generated scenes)")
+    p.add_argument("--encoder", default=None, help="the map's encoder (default: the shipped one)")
     p.add_argument("--device", default="auto")
     args = p.parse_args(argv)
     unit = ("5 cm", "10 cm", "cm") if args.metric else ("1 % of spread", "2 % of spread", "% of spread")
     print(f"| query effect | within {unit[0]} / 5° | within {unit[1]} / 5° | median |")
     print("| --- | --- | --- | --- |")
     for e in EFFECTS:
-        s = score(Path(args.scene), args.metric, Path(args.map), args.device, transform=e.apply)
+        s = score(Path(args.scene), args.metric, Path(args.map), args.device, transform=e.apply,
+                  encoder=args.encoder)
         med = s["med_cm"] if args.metric else s["med_pct_spread"]
         print(f"| {e.name} | {s['pct_5cm5deg']:.0f} % | {s['pct_10cm5deg']:.0f} % | "
               f"{med:.2f} {unit[2]} / {s['med_deg']:.2f}° |", flush=True)
