@@ -313,23 +313,28 @@ class Client:
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
         req = ChangeState.Request(transition=Transition(label=transition))
+        name = f"{node}/change_state"
         deadline = time.monotonic() + timeout
-        future = self.call_async(ChangeState, f"{node}/change_state", req, timeout,
-                                 resend_s=None, must=False)
-        if future is None:
+        sends = [self.call_async(ChangeState, name, req, timeout, resend_s=None, must=False)]
+        if sends[0] is None:
             return None
-        while not wait_until(future.done, min(2.0, max(deadline - time.monotonic(), 0.0))):
-            if time.monotonic() >= deadline:
-                return None
+
+        def answered():
+            return next((f.result().success for f in sends if f.done()), None)
+
+        while time.monotonic() < deadline:
+            if wait_until(lambda: answered() is not None, min(2.0, deadline - time.monotonic())):
+                return answered()
             state = self.lifecycle_state(node, max(deadline - time.monotonic(), 0.1))
+            if answered() is not None:  # it came while the state was read
+                return answered()
             if state == _TRANSITION_GOAL.get(transition):
                 return True
             if state is not None and not state.endswith("ing"):  # never arrived: again
-                future = self.call_async(ChangeState, f"{node}/change_state", req, timeout,
-                                         resend_s=None, must=False)
-                if future is None:
-                    return None
-        return future.result().success
+                again = self.call_async(ChangeState, name, req, timeout, resend_s=None, must=False)
+                if again is not None:
+                    sends.append(again)
+        return answered()
 
     def set_parameters(self, node: str, timeout: float = 10.0, **values):
         """rcl_interfaces SetParameters; the list of SetParametersResult."""
