@@ -171,10 +171,6 @@ class _Resending:
             self._sent = time.monotonic()
         return False
 
-    @property
-    def sends(self) -> int:
-        return len(self._futures)
-
     def result(self):
         return next(f.result() for f in self._futures if f.done())
 

@@ -26,12 +26,9 @@ def test_rows_go_to_their_nearest_centres_expert_in_place_and_raw_routes_as_whit
         h = F.relu(head.inp(z))
         for e in range(3):
             idx = (expert == e).nonzero().squeeze(1)
-            x = head.experts[e](h[idx])
-            want = x[:, :3] / (F.softplus(x[:, 3:4]) + head.W_MIN) + head.centre
-            torch.testing.assert_close(out[idx], want)
+            torch.testing.assert_close(out[idx], head.experts[e](h[idx]))
         # another expert's answer differs: the routing matters
-        x = head.experts[(int(expert[0]) + 1) % 3](h[:1])
-        assert not torch.allclose(out[:1], x[:, :3] / (F.softplus(x[:, 3:4]) + head.W_MIN) + head.centre)
+        assert not torch.allclose(out[:1], head.experts[(int(expert[0]) + 1) % 3](h[:1]))
         assert torch.equal(head.route(feats), expert)
         head.inp = fold_into_linear(head.inp, white, 32)
         torch.testing.assert_close(head(feats), out, atol=1e-4, rtol=1e-4)

@@ -24,7 +24,7 @@ from acesel_ros.cli.common import run_main
 from acesel_ros.core import trainer
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
-from acesel_ros.core.head import RegressionHead, _Block
+from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -34,30 +34,25 @@ from .head_recipes import cached_buffer, encoded_queries, report, score
 KMEANS_ROWS = 60_000
 
 
-class _Expert(nn.Module):
-    """A RegressionHead without its input layer and centre: blocks, then three output layers."""
-
-    def __init__(self, width: int, blocks: int):
-        super().__init__()
-        self.blocks = nn.Sequential(*[_Block(width) for _ in range(blocks)])
-        self.fc1, self.fc2, self.fc3 = nn.Linear(width, width), nn.Linear(width, width), nn.Linear(width, 4)
-
-    def forward(self, h):
-        return self.fc3(F.relu(self.fc2(F.relu(self.fc1(self.blocks(h))))))
+def _expert(width: int, blocks: int, centre) -> RegressionHead:
+    """A RegressionHead that takes the shared input layer's output (its own input layer is the
+    identity: the ReLU it applies again changes nothing on a ReLU's output)."""
+    head = RegressionHead(in_channels=width, width=width, blocks=blocks, centre=centre)
+    head.inp = nn.Identity()
+    return head
 
 
 class ExpertHead(nn.Module):
-    """Shared input layer, then the expert of each row's nearest centre. Routing reads whitened
-    rows (d columns) as they are and whitens raw ones (C columns), so the trainer may fold the
-    whitening into `inp` afterwards, as it does for one head."""
-    W_MIN = RegressionHead.W_MIN
+    """Shared input layer, then the expert of each row's nearest centre: a RegressionHead whose
+    own input layer is the identity. Routing reads whitened rows (d columns) as they are and
+    whitens raw ones (C columns), so the trainer may fold the whitening into `inp` afterwards,
+    as it does for one head."""
 
     def __init__(self, width: int, blocks: int, centre, centres: torch.Tensor, mean: torch.Tensor,
                  proj: torch.Tensor):
         super().__init__()
         self.inp = nn.Linear(proj.shape[0], width)
-        self.experts = nn.ModuleList(_Expert(width, blocks) for _ in range(len(centres)))
-        self.register_buffer("centre", torch.as_tensor(centre, dtype=torch.float32).reshape(3))
+        self.experts = nn.ModuleList(_expert(width, blocks, centre) for _ in range(len(centres)))
         self.register_buffer("centres", centres.float())
         self.register_buffer("mean", mean.float())
         self.register_buffer("proj", proj.float())
@@ -75,14 +70,15 @@ class ExpertHead(nn.Module):
             if len(idx):
                 rows.append(idx)
                 outs.append(ex(h[idx]))
-        x = torch.cat(outs)[torch.argsort(torch.cat(rows))]
-        return x[:, :3] / (F.softplus(x[:, 3:4]) + self.W_MIN) + self.centre
+        return torch.cat(outs)[torch.argsort(torch.cat(rows))]
 
     predict_map = RegressionHead.predict_map
 
 
 def kmeans_rows(rows: torch.Tensor, k: int, iters: int = 25, seed: int = 0) -> torch.Tensor:
-    """k centres of N x d rows: k-means++ seeding, then Lloyd's iterations."""
+    """k centres of N x d rows: k-means++ seeding, then Lloyd's iterations. (The trainer's
+    numpy `kmeans`, made for a few camera positions, broadcasts N x k x d and takes 16 s on
+    60 000 x 128 rows here; this takes under 2 s.)"""
     g = torch.Generator().manual_seed(seed)
     centres = rows[torch.randint(len(rows), (1,), generator=g)].clone()
     for _ in range(1, k):
@@ -98,12 +94,9 @@ def kmeans_rows(rows: torch.Tensor, k: int, iters: int = 25, seed: int = 0) -> t
 
 
 def expert_head_factory(experts: int):
-    """A replacement for the trainer's head constructor that builds an ExpertHead (whitened
-    configs only: the routing space is the whitening's)."""
+    """A replacement for the trainer's head constructor that builds an ExpertHead of `experts`
+    experts (whitened configs only: the routing space is the whitening's)."""
     def new_head(data, centre, cfg):
-        if experts <= 1:
-            return RegressionHead(in_channels=data.white.dims, width=cfg.head_width,
-                                  blocks=cfg.head_blocks, centre=centre)
         g = torch.Generator().manual_seed(0)
         rows = data.feats[torch.randperm(len(data), generator=g)[:KMEANS_ROWS]].float()
         return ExpertHead(cfg.head_width, cfg.head_blocks, centre, kmeans_rows(rows, experts),
@@ -129,7 +122,7 @@ def _main(argv) -> int:
     cfg = preset("cpu_wide", head_width=256, whiten_dims=128, batch_size=2048, epochs=1e9)
     product_head = trainer._new_head
     for experts in [int(e) for e in args.experts.split(",")]:
-        trainer._new_head = expert_head_factory(experts)
+        trainer._new_head = product_head if experts <= 1 else expert_head_factory(experts)
         try:
             t = time.perf_counter()
             head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(0),
