@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from acesel_lab.scenes import camera_effects as ce
 
@@ -58,3 +59,19 @@ def test_camera_effects_at_zero_and_one_probability():
     assert np.array_equal(ce.camera_effects(img, rng, p=0.0), img)
     changed = ce.camera_effects(img, rng, p=1.0)
     assert changed.shape == img.shape and np.abs(changed.astype(int) - img).mean() > 5
+
+
+def test_white_balance_scales_each_channel_and_changes_grey_by_surface_colour():
+    from acesel_ros.core.frames import to_grey
+    img = np.zeros((2, 2, 3), np.uint8)
+    img[0] = (200, 100, 50)   # a warm surface
+    img[1] = (50, 100, 200)   # a cool one
+    warm = ce.white_balance(img, (1.2, 1.0, 0.8))
+    np.testing.assert_array_equal(warm[0, 0], (240, 100, 40))
+    np.testing.assert_array_equal(warm[1, 0], (60, 100, 160))
+    np.testing.assert_array_equal(ce.white_balance(np.full((1, 1, 3), 250, np.uint8), (1.2, 1, 1))[0, 0],
+                                  (255, 250, 250))  # saturates
+    dg = to_grey(warm).astype(int) - to_grey(img).astype(int)
+    assert dg[0, 0] > 0 > dg[1, 0]  # the warm surface brightens, the cool one darkens
+    with pytest.raises(ValueError, match="RGB"):
+        ce.white_balance(img[..., 0], (1, 1, 1))

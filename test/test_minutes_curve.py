@@ -45,7 +45,7 @@ def test_score_reads_real_captures_in_shares_of_the_spread(monkeypatch):
     assert metric["med_cm"] == 15.0
 
 
-def test_score_applies_the_query_transform_to_grey_query_images_only(monkeypatch):
+def test_score_applies_the_query_transform_to_the_query_images_as_read(monkeypatch):
     from acesel_ros.core.frames import Frame
     pose = np.eye(4)
     rgb = np.zeros((4, 6, 3), np.uint8)
@@ -67,7 +67,7 @@ def test_score_applies_the_query_transform_to_grey_query_images_only(monkeypatch
 
     monkeypatch.setattr(mc, "Localizer", FakeLocalizer)
     monkeypatch.setattr(mc, "read_ace_folder", lambda scene, split, **k: train if split == "train" else test)
-    mc.score(None, False, None, transform=lambda g: 255 - g)
-    assert seen[0].shape == (4, 6) and int(seen[0][0, 0]) == 255 - 59
+    mc.score(None, False, None, transform=lambda img: 255 - img[..., 1])
+    assert seen[0].shape == (4, 6) and int(seen[0][0, 0]) == 255 - 100  # it saw the colour image
     mc.score(None, False, None)
-    assert seen[1].shape == (4, 6, 3)  # no transform: the image as read
+    assert seen[1].shape == (4, 6, 3) and int(seen[1][0, 0, 1]) == 100  # no transform: as read

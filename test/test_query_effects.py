@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from acesel_lab.diagnostics import query_effects as qe
+from acesel_ros.core.frames import to_grey
 
 
 def test_one_scored_row_per_effect_each_with_its_transform(monkeypatch, capsys):
-    img = (np.arange(120 * 160) % 251).astype(np.uint8).reshape(120, 160)
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (120, 160, 3)).astype(np.uint8)  # a colour query, as read
     seen = []
 
     def fake_score(scene, metric, map_path, device, transform=None, encoder=None):
@@ -23,4 +25,7 @@ def test_one_scored_row_per_effect_each_with_its_transform(monkeypatch, capsys):
     assert len(rows) == len(qe.EFFECTS) == len(seen)
     assert "1.25 % of spread / 0.50°" in rows[0]
     assert np.array_equal(seen[0], img)
-    assert all(s.shape == img.shape and not np.array_equal(s, img) for s in seen[1:])
+    grey = to_grey(img)
+    for e, s in zip(qe.EFFECTS[1:], seen[1:]):
+        ref = img if e.name.startswith("white balance") else grey  # colour effects keep the colour
+        assert s.shape == ref.shape and not np.array_equal(s, ref), e.name

@@ -33,7 +33,6 @@ from acesel_ros.cli.common import run_main, settings
 from acesel_ros.cli.evaluate import evaluate, spread
 from acesel_ros.core.atomic import atomic_path, write_text_atomic
 from acesel_ros.core.config import preset
-from acesel_ros.core.frames import to_grey
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -72,12 +71,13 @@ def score(scene: Path, metric: bool, map_path: Path, device: str = "auto", trans
     """A map's accuracy on the scene's test split. Real captures are in their own units: there
     a "cm" is 0.2 % of the mapping cameras' spread, so 5 cm reads as 1 % of the spread and
     10 cm as 2 %, and `med_pct_spread` is the median translation error in per cent of it.
-    `transform`, if given, is applied to every query image (uint8 grey) before localizing;
+    `transform`, if given, is applied to every query image as read (uint8 RGB or grey) before
+    localizing;
     `encoder`: the map's encoder weights when not the shipped one."""
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
     if transform is not None:
-        test = [replace(f, load_image=lambda f=f: transform(to_grey(f.load_image()))) for f in test]
+        test = [replace(f, load_image=lambda f=f: transform(f.load_image())) for f in test]
     loc = Localizer(map_path, encoder_path=encoder, device=device)
     rows, errs, _ = evaluate(loc, test, progress=False)
     rot, tr = np.array(errs).T

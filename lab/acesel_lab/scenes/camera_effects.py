@@ -1,4 +1,5 @@
-"""What a real camera does to an image that the renderer does not, on uint8 grey images.
+"""What a real camera does to an image that the renderer does not, on uint8 grey images
+(white balance: on RGB images).
 
 - `motion_blur`: the camera moving during the exposure, a line kernel of a length and angle;
 - `exposure_ramp`: a rolling shutter under flickering light or auto-exposure settling, a gain
@@ -8,9 +9,10 @@
 - `jpeg`: compression artefacts (8x8 blocks, ringing), an encode and decode at a quality;
 - `camera_effects`: each of them with a probability and a random strength, the augmentation
   `acesel-pretrain --camera-effects` adds after its photometric jitter.
-White balance is not modelled: the renderer's images are grey, and a grey image has no channel
-balance to change (its effect on a grey conversion is a per-surface brightness change, which the
-photometric jitter and the textures' own variety already cover only in part).
+- `white_balance`: the camera's colour gains off from the scene's light, per-channel gains on
+  an RGB image. The renderer's images are grey, so it applies to real (colour) query images only:
+  after the grey conversion it is a per-surface brightness change that depends on the surface's
+  colour, which no grey-image effect reproduces.
 """
 from __future__ import annotations
 
@@ -53,6 +55,14 @@ def jpeg(img: np.ndarray, quality: int) -> np.ndarray:
     if not ok:
         raise RuntimeError("OpenCV could not encode a JPEG")
     return cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+
+
+def white_balance(rgb: np.ndarray, gains: tuple[float, float, float]) -> np.ndarray:
+    """Multiply the R, G, B channels of a uint8 H x W x 3 image by `gains`."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"white_balance needs an H x W x 3 RGB image, got shape {rgb.shape}")
+    g = np.asarray(gains, np.float32).reshape(1, 1, 3)
+    return np.clip(np.rint(rgb.astype(np.float32) * g), 0, 255).astype(np.uint8)
 
 
 def camera_effects(img: np.ndarray, rng: np.random.Generator, p: float = 0.3) -> np.ndarray:
