@@ -69,9 +69,6 @@ class MappingConfig:
     # train the head on PCA-whitened features projected to this many dimensions, folded back
     # into the first layer afterwards (0 = raw features); see core/whitening.py
     whiten_dims: int = 0
-    # after a first uniform pass, draw the head's training rows with probability proportional
-    # to (their last loss)^hard_focus (0 = uniform passes, ACE's way); core/row_sampler.py
-    hard_focus: float = 0.0
     use_depth: bool = True  # add the 3-D loss when the input carries depth
     attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
     attention_images: int = 2  # whole feature maps per warm-up step
@@ -142,8 +139,6 @@ def preset(name: str, **overrides) -> MappingConfig:
         raise ConfigError("fill_share", f"must lie in (0, 1), got {cfg.fill_share}")
     if cfg.min_epochs <= 0:
         raise ConfigError("min_epochs", f"must be above 0, got {cfg.min_epochs}")
-    if cfg.hard_focus < 0:
-        raise ConfigError("hard_focus", f"must be at least 0 (0 = uniform), got {cfg.hard_focus}")
     if cfg.whiten_dims < 0:
         raise ConfigError("whiten_dims", f"must be at least 0 (0 = off), got {cfg.whiten_dims}")
     if cfg.heads < 1:

@@ -49,9 +49,6 @@ def reprojection_loss(pred: torch.Tensor, pix: torch.Tensor, K: torch.Tensor, w2
                       gt_valid: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """Mean of per_prediction_loss over the batch, and stats (share valid, share within 10 px)."""
     out, valid, err = per_prediction_loss(pred, pix, K, w2c, progress, cfg, gt, gt_valid)
-    return out.mean(), batch_stats(valid, err)
-
-
-def batch_stats(valid: torch.Tensor, err: torch.Tensor) -> dict:
-    """Share of valid predictions, and of valid ones within 10 px."""
-    return {"valid": valid.float().mean().item(), "inlier10": ((err < 10) & valid).float().mean().item()}
+    stats = {"valid": valid.float().mean().item(),
+             "inlier10": ((err < 10) & valid).float().mean().item()}
+    return out.mean(), stats

@@ -23,11 +23,10 @@ from .encoder import CHANNELS, feature_centres, load_encoder, resolve_device
 from .errors import InputError
 from .frames import Frame
 from .head import RegressionHead
-from .loss import batch_stats, per_prediction_loss
+from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-from .row_sampler import RowSampler
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
@@ -169,19 +168,20 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
     use_gt = cfg.use_depth and bool(data.gt_valid.any())
     curve = []
-    rows = RowSampler(n, bs, cfg.hard_focus, device)
+    order = torch.randperm(n, device=device)
+    pos = 0
     start = clock()
     bar = tqdm(total=iters, desc=desc, disable=not progress, leave=False, unit="it")
     it = step = 0  # iterations trained; position in the schedule (step >= it)
     while step < iters:
-        b = rows.next()
+        if pos + bs > n:
+            order, pos = torch.randperm(n, device=device), 0
+        b = order[pos:pos + bs]
+        pos += bs
         fi = data.frame[b]
         pred = head(data.feats[b].float())
-        per_row, valid, err = per_prediction_loss(
-            pred, data.pix[b], data.Ks[fi], data.w2cs[fi], step / iters, cfg.loss,
-            data.gt[b] if use_gt else None, data.gt_valid[b] if use_gt else None)
-        loss, st = per_row.mean(), batch_stats(valid, err)
-        rows.update(b, per_row)
+        loss, st = reprojection_loss(pred, data.pix[b], data.Ks[fi], data.w2cs[fi], step / iters, cfg.loss,
+                                     data.gt[b] if use_gt else None, data.gt_valid[b] if use_gt else None)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
