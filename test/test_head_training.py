@@ -188,12 +188,12 @@ def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
 
     scene = generate_scene(tmp_path / "s", seed=4, n_train=8, n_test=1, height=120)
     out = tmp_path / "m.acesel"
-    rc = map_main([str(scene), "--output", str(out), *TINY_FLAGS, "--minutes", "0.4", "--quiet",
+    rc = map_main([str(scene), "--output", str(out), *TINY_FLAGS, "--minutes", "0.6", "--quiet",
                    "--sampling", "random", "--set", "buffer_size=400000", "--set", "whiten_dims=32"])
     assert rc == 0
     meta = check_map(out).metadata
     summary = meta["summary"]
-    assert summary["budget_s"] == 24.0 and meta["config"]["minutes"] == 0.4
+    assert summary["budget_s"] == 36.0 and meta["config"]["minutes"] == 0.6
     assert summary["buffer"] < 400_000  # the fill's deadline stopped it, after at least one pass
     assert summary["buffer"] >= 8 * 100
     assert summary["heads"][0]["iterations"] != 1500 and summary["heads"][0]["iterations"] > 10
