@@ -15,7 +15,6 @@ from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.loss import per_prediction_loss, reprojection_loss, tau
 from acesel_ros.core.sampling import (attention_edge_cells, candidate_cells, edge_cells,
                                       mixed_sample, sample_cells, top_fraction)
-from acesel_ros.core.trainer import kmeans
 from tiny_config import tiny_preset
 
 
@@ -246,14 +245,6 @@ def test_head_iterations_are_capped_by_epochs_of_the_buffer():
     assert head_iterations(924_271, preset("cpu_long", max_iterations=0)) == 3610
     assert head_iterations(100, preset("cpu")) == 20  # batch shrinks to the buffer: 20 epochs
     assert head_iterations(1, preset("cpu", epochs=0.01)) == 1
-
-
-def test_kmeans_separates_two_clusters():
-    rng = np.random.default_rng(0)
-    pts = np.vstack([rng.normal(0, 0.1, (20, 3)), rng.normal(10, 0.1, (30, 3))])
-    centres, labels = kmeans(pts, 2, rng)
-    assert sorted(np.bincount(labels).tolist()) == [20, 30]
-    assert np.allclose(sorted(centres[:, 0]), [0, 10], atol=0.2)
 
 
 def test_ensemble_of_two_heads_end_to_end(tmp_path):

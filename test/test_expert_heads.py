@@ -7,7 +7,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from acesel_lab.diagnostics.expert_heads import ExpertHead, kmeans_rows
+from acesel_lab.diagnostics.expert_heads import ExpertHead
+from acesel_ros.core.clustering import kmeans
 from acesel_ros.core.whitening import fit_whitening, fold_into_linear
 
 
@@ -17,7 +18,7 @@ def test_rows_go_to_their_nearest_centres_expert_in_place_and_raw_routes_as_whit
     feats = torch.rand(2000, 32, generator=g)
     white = fit_whitening(feats.half(), 8, np.random.default_rng(0))
     z = white.apply(feats)
-    centres = kmeans_rows(z, 3)
+    centres = torch.from_numpy(kmeans(z.numpy(), 3, np.random.default_rng(0))[0]).float()
     head = ExpertHead(16, 1, (1.0, 2.0, 3.0), centres, white.mean, white.proj).eval()
     with torch.no_grad():
         out = head(z)
@@ -32,12 +33,3 @@ def test_rows_go_to_their_nearest_centres_expert_in_place_and_raw_routes_as_whit
         assert torch.equal(head.route(feats), expert)
         head.inp = fold_into_linear(head.inp, white, 32)
         torch.testing.assert_close(head(feats), out, atol=1e-4, rtol=1e-4)
-
-
-def test_kmeans_rows_finds_separated_clusters():
-    g = torch.Generator().manual_seed(1)
-    true = torch.tensor([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
-    rows = true[torch.arange(900) % 3] + 0.1 * torch.randn(900, 2, generator=g)
-    found = kmeans_rows(rows, 3, seed=3)
-    d = torch.cdist(true, found)
-    assert d.min(1).values.max() < 0.1

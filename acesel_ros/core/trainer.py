@@ -18,6 +18,7 @@ import torch
 
 from .attention import SpatialAttention
 from .buffer import Buffer, encode, fill_buffer
+from .clustering import kmeans
 from .config import MappingConfig
 from .encoder import CHANNELS, feature_centres, load_encoder, resolve_device
 from .errors import InputError
@@ -28,22 +29,6 @@ from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
 from .whitening import Whitening, fit_whitening, fold_into_linear
-
-
-def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 50) -> tuple[np.ndarray, np.ndarray]:
-    """Plain k-means (k-means++ seeding): (centres k x 3, labels)."""
-    centres = [points[rng.integers(len(points))]]
-    for _ in range(1, k):
-        d = np.min([((points - c) ** 2).sum(1) for c in centres], axis=0)
-        centres.append(points[rng.choice(len(points), p=d / d.sum())] if d.sum() > 0 else points[0])
-    centres = np.array(centres)
-    for _ in range(iters):
-        labels = np.argmin(((points[:, None] - centres[None]) ** 2).sum(-1), 1)
-        new = np.array([points[labels == j].mean(0) if np.any(labels == j) else centres[j] for j in range(k)])
-        if np.allclose(new, centres):
-            break
-        centres = new
-    return centres, labels
 
 
 def attention_target(per_cell: torch.Tensor) -> torch.Tensor:

@@ -22,6 +22,7 @@ from torch import nn
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core import trainer
+from acesel_ros.core.clustering import kmeans
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.head import RegressionHead
@@ -75,31 +76,14 @@ class ExpertHead(nn.Module):
     predict_map = RegressionHead.predict_map
 
 
-def kmeans_rows(rows: torch.Tensor, k: int, iters: int = 25, seed: int = 0) -> torch.Tensor:
-    """k centres of N x d rows: k-means++ seeding, then Lloyd's iterations. (The trainer's
-    numpy `kmeans`, made for a few camera positions, broadcasts N x k x d and takes 16 s on
-    60 000 x 128 rows here; this takes under 2 s.)"""
-    g = torch.Generator().manual_seed(seed)
-    centres = rows[torch.randint(len(rows), (1,), generator=g)].clone()
-    for _ in range(1, k):
-        d2 = torch.cdist(rows, centres).min(1).values.square()
-        pick = torch.multinomial(d2 / d2.sum(), 1, generator=g) if d2.sum() > 0 else torch.zeros(1, dtype=torch.long)
-        centres = torch.cat([centres, rows[pick]])
-    for _ in range(iters):
-        label = torch.cdist(rows, centres).argmin(1)
-        for e in range(k):
-            if (label == e).any():
-                centres[e] = rows[label == e].mean(0)
-    return centres
-
-
 def expert_head_factory(experts: int):
     """A replacement for the trainer's head constructor that builds an ExpertHead of `experts`
     experts (whitened configs only: the routing space is the whitening's)."""
     def new_head(data, centre, cfg):
         g = torch.Generator().manual_seed(0)
         rows = data.feats[torch.randperm(len(data), generator=g)[:KMEANS_ROWS]].float()
-        return ExpertHead(cfg.head_width, cfg.head_blocks, centre, kmeans_rows(rows, experts),
+        centres, _ = kmeans(rows.numpy(), experts, np.random.default_rng(0), iters=25)
+        return ExpertHead(cfg.head_width, cfg.head_blocks, centre, torch.from_numpy(centres).float(),
                           data.white.mean, data.white.proj)
     return new_head
 
