@@ -191,14 +191,13 @@ def test_pretrain_resumes_exports_and_initialises(tmp_path, monkeypatch):
     out = tmp_path / "run"
     assert pretrain.main(["--out", str(out), "--steps", "2", "--ckpt-every", "2", *TINY]) == 0
     assert pretrain.main(["--out", str(out), "--steps", "4", "--ckpt-every", "2", "--camera-effects", "1",
-                          "--clutter", "4",
                           "--export", str(tmp_path / "enc.safetensors"), *TINY]) == 0
     rows = list(csv.DictReader(open(out / "log.csv")))
     assert [int(r["step"]) for r in rows] == [2, 4]  # resumed at 2, not restarted
     assert (out / "curve.png").stat().st_size > 0
     _, meta = load_tensors(tmp_path / "enc.safetensors")
     assert meta["steps"] == "4" and meta["textures"] == "skimage" and meta["arch"] == "fast_v0"
-    assert meta["camera_effects"] == "1.0" and meta["clutter"] == "4"
+    assert meta["camera_effects"] == "1.0"
     assert isinstance(load_encoder(tmp_path / "enc.safetensors")[0], FastEncoder)
     # --init with zero steps exports exactly the initial weights
     torch.manual_seed(3)
@@ -222,9 +221,9 @@ def test_pretrain_packages_missing_is_a_clear_error(tmp_path, monkeypatch, capsy
 _cache: dict = {}
 
 
-def _small_render(cache, seed, n_views, height, width, pool, clutter=0):
+def _small_render(cache, seed, n_views, height, width, pool):
     """render_view_set memoised in-process (the CLI's own disk cache is covered by resume)."""
-    key = (seed, n_views, height, width, pool, clutter)
+    key = (seed, n_views, height, width, pool)
     if key not in _cache:
-        _cache[key] = render_view_set(seed, n_views, height, width, pool, clutter)
+        _cache[key] = render_view_set(seed, n_views, height, width, pool)
     return _cache[key]

@@ -218,25 +218,3 @@ def test_unknown_family_is_an_input_error(tmp_path):
         generate_family("moon", tmp_path, seed=0, **SMALL)
     with pytest.raises(InputError, match="n_train"):
         build_family("facade", n_train=1, n_test=1, height=H)
-
-
-def test_clutter_adds_small_boxes_between_the_camera_region_and_the_walls():
-    from acesel_lab.scenes.synthetic import RoomSpec, build_room
-    spec = RoomSpec(size=(6.0, 5.0, 3.0))
-    plain = build_room(np.random.default_rng(3), spec)
-    cluttered = build_room(np.random.default_rng(3), RoomSpec(size=(6.0, 5.0, 3.0), n_clutter=12))
-    assert len(cluttered) == len(plain) + 12 * 5  # five visible faces per box
-    for a, b in zip(plain, cluttered):  # the room itself is unchanged
-        assert np.array_equal(a.origin, b.origin) and np.array_equal(a.u, b.u)
-    extra = cluttered[len(plain):]
-    heights = []
-    for i in range(0, len(extra), 5):
-        faces = extra[i:i + 5]
-        corners = np.array([q.origin + s * q.u + t * q.v for q in faces for s in (0, 1) for t in (0, 1)])
-        lo, hi = corners.min(0), corners.max(0)
-        assert np.all(lo >= 0) and np.all(hi <= (6.0, 5.0, 3.0))
-        assert np.all(hi - lo <= 0.5 + 1e-9) and np.all(hi - lo >= 0.1 - 1e-9)
-        mid = (lo + hi) / 2
-        assert abs(mid[0] - 3.0) > 1.5 + 0.3 or abs(mid[1] - 2.5) > 1.25 + 0.3  # not where cameras move
-        heights.append(lo[2])
-    assert max(heights) > 1.0 and min(heights) < 1.0  # at many heights, not only on the floor

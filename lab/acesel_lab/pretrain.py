@@ -70,9 +70,6 @@ def parse_args(argv):
                    help="after the photometric jitter, apply each camera effect (vignetting, "
                         "exposure ramp, motion blur, JPEG; scenes/camera_effects.py) with this "
                         "probability (0 = off)")
-    p.add_argument("--clutter", type=int, default=0, metavar="N",
-                   help="add N/2 to N small boxes at many depths to every training room "
-                        "(scenes/synthetic.py, RoomSpec.n_clutter; 0 = none)")
     return p.parse_args(argv)
 
 
@@ -187,7 +184,7 @@ def card(args, step: int, t0: float) -> dict:
     return {"steps": step, "wall_min": round((time.time() - t0) / 60, 1),
             "objective": "dense InfoNCE on rendered correspondences"
                          + (f", soft targets sigma {args.soft_sigma} m" if args.soft_sigma > 0 else ""),
-            "textures": args.textures, "camera_effects": args.camera_effects, "clutter": args.clutter,
+            "textures": args.textures, "camera_effects": args.camera_effects,
             "init": Path(args.init).name if args.init else "random", "rooms": args.scenes}
 
 
@@ -257,7 +254,7 @@ def run(args) -> int:
         # grow the scene pool by one room per step until full, then reuse the cache
         if len(scenes) < args.scenes:
             sid = len(scenes)
-            scenes[sid] = load_or_render(cache, sid, args.views, args.height, args.width, pool, args.clutter)
+            scenes[sid] = load_or_render(cache, sid, args.views, args.height, args.width, pool)
         chosen = [scenes[int(i)] for i in rng.choice(len(scenes), args.pairs, replace=True)]
         lr = args.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, step / args.steps)))
         lr *= min(1.0, (step + 1) / 200)  # warm-up

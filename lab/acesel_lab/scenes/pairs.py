@@ -17,15 +17,12 @@ from .render import render
 from .synthetic import RoomSpec, build_room, default_K, look_pose, random_lighting
 
 
-def render_view_set(seed: int, n_views: int, height: int, width: int, pool: str, clutter: int = 0) -> dict:
-    """One random room and `n_views` views from random places inside it, random lighting.
-    `clutter` > 0 adds between clutter // 2 and clutter small boxes (RoomSpec.n_clutter)."""
+def render_view_set(seed: int, n_views: int, height: int, width: int, pool: str) -> dict:
+    """One random room and `n_views` views from random places inside it, random lighting."""
     rng = np.random.default_rng(seed)
     size = tuple(rng.uniform([4, 4, 2.5], [9, 8, 4]))
     spec = RoomSpec(size=size, n_boxes=int(rng.integers(3, 10)), n_posters=int(rng.integers(2, 10)),
                     plain_fraction=float(rng.uniform(0.0, 0.4)), pool=pool)
-    if clutter > 0:  # drawn last: a room without clutter is the room it always was
-        spec.n_clutter = int(rng.integers(clutter // 2, clutter + 1))
     quads = build_room(rng, spec)
     K = default_K(height, width) * np.array([[rng.uniform(0.8, 1.25)], [rng.uniform(0.8, 1.25)], [1]])
     K[0, 1] = 0
@@ -41,13 +38,12 @@ def render_view_set(seed: int, n_views: int, height: int, width: int, pool: str,
     return {"images": np.stack(images), "depths": np.stack(depths), "poses": np.stack(poses), "K": K}
 
 
-def load_or_render(cache: Path, seed: int, n_views: int, height: int, width: int, pool: str,
-                   clutter: int = 0) -> dict:
-    f = Path(cache) / f"scene_{pool}_{seed:06d}_{n_views}_{height}x{width}{f'_c{clutter}' if clutter else ''}.npz"
+def load_or_render(cache: Path, seed: int, n_views: int, height: int, width: int, pool: str) -> dict:
+    f = Path(cache) / f"scene_{pool}_{seed:06d}_{n_views}_{height}x{width}.npz"
     if f.is_file():
         with np.load(f) as z:
             return {k: z[k] for k in z.files}
-    data = render_view_set(seed, n_views, height, width, pool, clutter)
+    data = render_view_set(seed, n_views, height, width, pool)
     with atomic_path(f) as tmp:  # the temporary keeps the .npz suffix, so np.savez adds none
         np.savez(tmp, **data)
     return data

@@ -1,4 +1,4 @@
-"""Synthetic scenes: textured rooms with boxes and posters (and, optionally, small clutter), rendered with exact depth,
+"""Synthetic scenes: textured rooms with boxes and posters, rendered with exact depth,
 poses and intrinsics, and written in ACE layout (train/ and test/ with rgb/, poses/,
 calibration/ and depth/) for mapping and evaluation.
 
@@ -25,9 +25,6 @@ class RoomSpec:
     n_posters: int = 6
     plain_fraction: float = 0.25  # share of walls/floor/ceiling left textureless
     pool: str = "held_out"  # texture pool, see textures.py
-    # small textured boxes (0.1-0.5 m) at any height between the camera region and the walls,
-    # so that views hold surfaces at many depths rather than mostly walls (0 = none)
-    n_clutter: int = 0
 
 
 def _box(lo: np.ndarray, hi: np.ndarray, tex_fn, albedo: float) -> list[Quad]:
@@ -89,23 +86,7 @@ def build_room(rng: np.random.Generator, spec: RoomSpec = RoomSpec()) -> list[Qu
         z = rng.uniform(0.8, Z - h - 0.1)
         quads.append(Quad(base + along * a + ez * z, along * w, ez * h, texture(rng, spec.pool),
                           albedo=0.5, contrast=1.2, tile=max(w, h)))
-    for _ in range(spec.n_clutter):
-        quads += _clutter_box(rng, spec)
     return quads
-
-
-def _clutter_box(rng: np.random.Generator, spec: RoomSpec) -> list[Quad]:
-    """One small box inside the room, outside its middle half in x or y (where cameras move),
-    resting at a random height as if on a shelf."""
-    X, Y, Z = spec.size
-    sz = rng.uniform([0.1, 0.1, 0.1], [0.5, 0.5, 0.5])
-    for _try in range(50):
-        xy = rng.uniform([0.05, 0.05], [X - 0.05 - sz[0], Y - 0.05 - sz[1]])
-        mid = xy + sz[:2] / 2
-        if abs(mid[0] - X / 2) > X / 4 + 0.3 or abs(mid[1] - Y / 2) > Y / 4 + 0.3:
-            break
-    lo = np.array([xy[0], xy[1], rng.uniform(0.0, max(0.0, Z - 0.1 - sz[2]))])
-    return _box(lo, lo + sz, lambda: texture(rng, spec.pool), rng.uniform(0.3, 0.8))
 
 
 def look_pose(position: np.ndarray, yaw: float, pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
