@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,16 +20,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from acesel_ros.cli.common import run_main
-from acesel_ros.core import trainer
 from acesel_ros.core.clustering import kmeans
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.head import RegressionHead
-from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig
-from acesel_ros.data.ace_layout import read_ace_folder
 
-from .head_recipes import cached_buffer, encoded_queries, report, score
+from .head_recipes import encoded_queries, report, scene_buffer, score, train_timed
 
 KMEANS_ROWS = 60_000
 
@@ -99,26 +95,13 @@ def _main(argv) -> int:
     device, scene = torch.device("cpu"), Path(args.scene)
     base = preset("cpu_wide")
     encoder, _ = load_encoder(None, device)
-    buf = cached_buffer(scene, Path(args.cache), base, encoder, device)
-    frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(scene, "train")]
+    buf, frames, centre = scene_buffer(scene, Path(args.cache), base, encoder, device)
     queries = encoded_queries(scene, encoder, base.image_height, device)
-    centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
     cfg = preset("cpu_wide", head_width=256, whiten_dims=128, batch_size=2048, epochs=1e9)
-    product_head = trainer._new_head
     for experts in [int(e) for e in args.experts.split(",")]:
-        trainer._new_head = product_head if experts <= 1 else expert_head_factory(experts)
-        try:
-            t = time.perf_counter()
-            head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(0),
-                                             seconds=args.seconds)
-            train_s = time.perf_counter() - t
-        finally:
-            trainer._new_head = product_head
-        iters = curve[-1][0] + 1
-        row = {"scene": scene.name, "experts": experts, "iterations": iters,
-               "ms_per_it": round(1e3 * train_s / iters, 1), "train_s": round(train_s, 1),
-               "batch_in10": round(float(np.mean([c[2] for c in curve[-10:]])), 3),
-               **score(head, queries, SolverConfig())}
+        head, _, fit = train_timed(buf, frames, centre, cfg, device, 0, seconds=args.seconds,
+                                   new_head=None if experts <= 1 else expert_head_factory(experts))
+        row = {"scene": scene.name, "experts": experts, **fit, **score(head, queries, SolverConfig())}
         report(row, args.out)
     return 0
 

@@ -32,7 +32,8 @@ from acesel_ros.core.frames import resize_to_height, to_grey
 from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig, solve_pose
-from acesel_ros.core.trainer import train_head, warmup_attention
+from acesel_ros.core import trainer
+from acesel_ros.core.trainer import warmup_attention
 from acesel_ros.data.ace_layout import read_ace_folder
 
 FIELDS = ("feats", "pix", "frame", "gt", "gt_valid")
@@ -52,6 +53,35 @@ def cached_buffer(scene: Path, cache: Path, cfg, encoder, device) -> Buffer:
     cache.mkdir(parents=True, exist_ok=True)
     save_file({k: getattr(buf, k).contiguous() for k in FIELDS}, str(path))
     return buf
+
+
+def scene_buffer(scene: Path, cache: Path, cfg, encoder, device) -> tuple[Buffer, list, np.ndarray]:
+    """The scene's cached buffer, its prepared mapping frames, and their mean camera position
+    (the head's centre)."""
+    buf = cached_buffer(scene, cache, cfg, encoder, device)
+    frames = [prepare(f, cfg.image_height, cfg.use_depth) for f in read_ace_folder(scene, "train")]
+    return buf, frames, np.mean([f.c2w[:3, 3] for f in frames], 0)
+
+
+def train_timed(buf: Buffer, frames: list, centre: np.ndarray, cfg, device, seed: int,
+                seconds: float | None = None, iterations: int | None = None, new_head=None):
+    """The product's `train_head` on the buffer, timed: (head, curve, columns of the result row:
+    iterations, ms_per_it, train_s, batch_in10). `new_head`, if given, stands in for the
+    trainer's head constructor during this training only (a lab head, a chosen start)."""
+    product_head = trainer._new_head
+    if new_head is not None:
+        trainer._new_head = new_head
+    try:
+        t = time.perf_counter()
+        head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
+                                         seconds=seconds, iterations=iterations)
+        train_s = time.perf_counter() - t
+    finally:
+        trainer._new_head = product_head
+    iters = curve[-1][0] + 1
+    return head, curve, {"iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
+                         "train_s": round(train_s, 1),
+                         "batch_in10": round(float(np.mean([c[2] for c in curve[-10:]])), 3)}
 
 
 @dataclass
@@ -111,9 +141,8 @@ def _main(argv) -> int:
     base = preset(args.base)
     encoder, _ = load_encoder(None, device)
     t0 = time.time()
-    buf = cached_buffer(scene, Path(args.cache), base, encoder, device)
+    buf, frames, centre = scene_buffer(scene, Path(args.cache), base, encoder, device)
     print(f"buffer {len(buf)} ({time.time() - t0:.0f} s)", flush=True)
-    frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(scene, "train")]
     queries = encoded_queries(scene, encoder, base.image_height, device)
     recipes = []
     for spec in args.recipe:
@@ -122,20 +151,13 @@ def _main(argv) -> int:
         its = [int(f.split("=", 1)[1]) for f in items if f.startswith("its=")]
         over = settings(argparse.Namespace(set=[f for f in items if not f.startswith("its=")]))
         recipes.append((name, over, its[0] if its else None))
-    centre = np.mean([f.c2w[:3, 3] for f in frames], 0)
     for seed in [int(s) for s in args.seeds.split(",")]:
         for name, over, its in recipes:
             cfg = preset(args.base, **over, epochs=1e9)
-            t = time.perf_counter()
-            head, curve = train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
-                                     seconds=None if its else args.seconds, iterations=its)
-            train_s = time.perf_counter() - t
-            iters = curve[-1][0] + 1
-            batch10 = float(np.mean([c[2] for c in curve[-10:]]))
+            head, _, fit = train_timed(buf, frames, centre, cfg, device, seed,
+                                       seconds=None if its else args.seconds, iterations=its)
             row = {"scene": scene.name, "recipe": name, "settings": ",".join(f"{k}={v}" for k, v in over.items()),
-                   "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
-                   "train_s": round(train_s, 1), "batch_in10": round(batch10, 3),
-                   **score(head, queries, SolverConfig())}
+                   "seed": seed, **fit, **score(head, queries, SolverConfig())}
             report(row, args.out)
     return 0
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +29,10 @@ from acesel_ros.core import trainer
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.head import RegressionHead
-from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig
 from acesel_ros.core.whitening import Whitening
-from acesel_ros.data.ace_layout import read_ace_folder
 
-from .head_recipes import cached_buffer, encoded_queries, report, score
+from .head_recipes import encoded_queries, report, scene_buffer, score, train_timed
 
 RECIPE = dict(head_width=256, whiten_dims=128, batch_size=2048)
 
@@ -51,23 +48,19 @@ def carry_input_layer(layer: torch.nn.Linear, white: Whitening) -> torch.nn.Line
 
 
 def started_from(source: RegressionHead, reset_output: bool):
-    """A stand-in for the trainer's head constructor: a new head with `source`'s weights."""
+    """A stand-in for the trainer's head constructor: the trainer's own new head, then `source`'s
+    weights in it (all but the centre, and with `reset_output` the last layer)."""
+    build = trainer._new_head  # the product's constructor, taken before anything stands in for it
+
     def new_head(data, centre, cfg):
-        head = RegressionHead(in_channels=data.white.dims if data.white else data.channels,
-                                      width=cfg.head_width, blocks=cfg.head_blocks, centre=centre)
+        head = build(data, centre, cfg)
         state = {k: v for k, v in source.state_dict().items()
                  if k != "centre" and not k.startswith("inp.") and not (reset_output and k.startswith("fc3."))}
         head.load_state_dict(state, strict=False)
         inp = carry_input_layer(source.inp, data.white) if data.white else source.inp
         head.inp.load_state_dict(inp.state_dict())
-        return head.to(data.feats.device)
+        return head
     return new_head
-
-
-def _scene(path: Path, base, encoder, device, cache: Path):
-    buf = cached_buffer(path, cache, base, encoder, device)
-    frames = [prepare(f, base.image_height, base.use_depth) for f in read_ace_folder(path, "train")]
-    return buf, frames, np.mean([f.c2w[:3, 3] for f in frames], 0)
 
 
 def _main(argv) -> int:
@@ -85,30 +78,21 @@ def _main(argv) -> int:
     base = preset("cpu_wide")
     cfg = preset("cpu_wide", **RECIPE, epochs=1e9)
     encoder, _ = load_encoder(None, device)
-    src_buf, src_frames, src_centre = _scene(Path(args.source), base, encoder, device, Path(args.cache))
-    source, curve = trainer.train_head(src_buf, src_frames, src_centre, cfg, device, np.random.default_rng(0),
-                                       seconds=args.source_seconds)
-    print(f"source head: {curve[-1][0] + 1} iterations, batch in-10 px {curve[-1][2]:.3f}", flush=True)
+    cache = Path(args.cache)
+    src_buf, src_frames, src_centre = scene_buffer(Path(args.source), cache, base, encoder, device)
+    source, curve, fit = train_timed(src_buf, src_frames, src_centre, cfg, device, 0, seconds=args.source_seconds)
+    print(f"source head: {fit['iterations']} iterations, batch in-10 px {curve[-1][2]:.3f}", flush=True)
     del src_buf
-    buf, frames, centre = _scene(Path(args.scene), base, encoder, device, Path(args.cache))
+    buf, frames, centre = scene_buffer(Path(args.scene), cache, base, encoder, device)
     queries = encoded_queries(Path(args.scene), encoder, base.image_height, device)
-    product_head = trainer._new_head
     start = "transfer_reset_output" if args.reset_output else "transfer"
     for seed in [int(s) for s in args.seeds.split(",")]:
         for name in ("random", start):
-            trainer._new_head = product_head if name == "random" else started_from(source, args.reset_output)
-            try:
-                t = time.perf_counter()
-                head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
-                                                 seconds=args.seconds)
-                train_s = time.perf_counter() - t
-            finally:
-                trainer._new_head = product_head
-            iters = curve[-1][0] + 1
+            head, curve, fit = train_timed(buf, frames, centre, cfg, device, seed, seconds=args.seconds,
+                                           new_head=None if name == "random" else
+                                           started_from(source, args.reset_output))
             report({"scene": Path(args.scene).name, "source": Path(args.source).name, "start": name,
-                    "seed": seed, "iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
-                    "first_in10": round(float(np.mean([c[2] for c in curve[:10]])), 3),
-                    "batch_in10": round(float(np.mean([c[2] for c in curve[-10:]])), 3),
+                    "seed": seed, **fit, "first_in10": round(float(np.mean([c[2] for c in curve[:10]])), 3),
                     **score(head, queries, SolverConfig())}, args.out)
     return 0
 
