@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from .errors import ConfigError
-from .optim import OPTIMIZERS
 
 STRATEGIES = ("random", "attention", "edge", "attention_edge")
 
@@ -63,7 +62,6 @@ class MappingConfig:
     max_iterations: int = 0  # 0 = as many as epochs * buffer / batch
     lr_min: float = 5e-4
     lr_max: float = 5e-3
-    optimizer: str = "adamw"  # or "muon" (core/optim.py)
     aug_scale: tuple[float, float] = (2 / 3, 3 / 2)
     aug_rotation_deg: float = 15.0
     head_width: int = 512
@@ -143,8 +141,6 @@ def preset(name: str, **overrides) -> MappingConfig:
         raise ConfigError("min_epochs", f"must be above 0, got {cfg.min_epochs}")
     if cfg.whiten_dims < 0:
         raise ConfigError("whiten_dims", f"must be at least 0 (0 = off), got {cfg.whiten_dims}")
-    if cfg.optimizer not in OPTIMIZERS:
-        raise ConfigError("optimizer", f"unknown optimizer {cfg.optimizer!r} (choose from {', '.join(OPTIMIZERS)})")
     if cfg.heads < 1:
         raise ConfigError("heads", f"must be at least 1, got {cfg.heads}")
     return cfg

@@ -26,7 +26,6 @@ from .frames import Frame
 from .head import RegressionHead
 from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
-from .optim import head_optimizer
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
 from .whitening import Whitening, fit_whitening, fold_into_linear
@@ -149,7 +148,7 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
 
     n, device = len(data), data.feats.device
     bs = min(cfg.batch_size, n)
-    opt = head_optimizer(head, cfg.optimizer, cfg.lr_min)
+    opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
     use_gt = cfg.use_depth and bool(data.gt_valid.any())
