@@ -82,6 +82,10 @@ class MappingConfig:
     # and it stops earlier once the head could no longer pass over the buffer this many times
     min_epochs: float = 12.0
     heads: int = 1
+    # a scene memory (core/scene_memory.py) of this many buffer rows kept with their scene
+    # coordinates, searched at localization as one more head (0 = none); keys of memory_dims
+    memory_rows: int = 0
+    memory_dims: int = 64
     seed: int = 0
     device: str = "auto"
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
@@ -141,6 +145,10 @@ def preset(name: str, **overrides) -> MappingConfig:
         raise ConfigError("min_epochs", f"must be above 0, got {cfg.min_epochs}")
     if cfg.whiten_dims < 0:
         raise ConfigError("whiten_dims", f"must be at least 0 (0 = off), got {cfg.whiten_dims}")
+    if cfg.memory_rows < 0:
+        raise ConfigError("memory_rows", f"must be at least 0 (0 = no memory), got {cfg.memory_rows}")
+    if not 1 <= cfg.memory_dims <= 512:
+        raise ConfigError("memory_dims", f"must lie in [1, 512], got {cfg.memory_dims}")
     if cfg.heads < 1:
         raise ConfigError("heads", f"must be at least 1, got {cfg.heads}")
     return cfg

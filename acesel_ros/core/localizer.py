@@ -2,8 +2,9 @@
 
 The map is read through `mapcheck.check_map` (refused with one line if any field or tensor is
 out of bounds). The localizer resizes the image to the map's model height (K scaled), encodes
-it, lets every head of the map predict a scene coordinate per feature cell, solves RANSAC PnP
-per head and keeps the pose with the most inliers.
+it, lets every head of the map predict a scene coordinate per feature cell (and the map's scene
+memory, if it has one, look one up: core/scene_memory.py), solves RANSAC PnP per head and for
+the memory, and keeps the pose with the most inliers.
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from .frames import resize_to_height, to_grey
 from .geometry import valid_intrinsics
 from .mapcheck import IMAGE_HEIGHT, MapInfo, check_map
 from .maplayout import build_head
+from .scene_memory import SceneMemory
 from .solver import SolverConfig, solve_pose
 
 
@@ -32,7 +34,7 @@ class LocalizationResult:
     covariance: Optional[np.ndarray]  # 6x6 (x, y, z, rot_x, rot_y, rot_z), map frame
     time_ms: float
     timings: dict = field(default_factory=dict)
-    head: int = -1
+    head: int = -1  # the pose's source: head j, or num_heads for the scene memory
 
 
 class Localizer:
@@ -52,13 +54,16 @@ class Localizer:
         self.meta = checked.metadata
         self.heads = [build_head(checked.tensors, self.map.head, j).to(self.device)
                       for j in range(self.map.num_heads)]
+        self.memory: Optional[SceneMemory] = SceneMemory.from_tensors(checked.tensors)
         self.image_height = int(image_height or self.map.image_height)
         self.solver = replace(solver or SolverConfig(),
                               **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))
 
     @torch.no_grad()
     def predict(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], dict]:
-        """Encode + regress: (pixel centres M x 2, per head M x 3 coordinates, timings ms)."""
+        """Encode + regress: (pixel centres M x 2, per head M x 3 coordinates, timings ms).
+        A map with a scene memory gets one more list of coordinates after its heads': those of
+        the memory's most similar rows."""
         t0 = time.perf_counter()
         x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
         feats = self.encoder(x)
@@ -67,9 +72,13 @@ class Localizer:
         t1 = time.perf_counter()
         coords = [h.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64) for h in self.heads]
         t2 = time.perf_counter()
+        timings = {"encoder_ms": 1e3 * (t1 - t0), "head_ms": 1e3 * (t2 - t1)}
+        if self.memory is not None:
+            coords.append(self.memory.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64))
+            timings["memory_ms"] = 1e3 * (time.perf_counter() - t2)
         hf, wf = feats.shape[-2:]
         pix = feature_centres(hf, wf).reshape(-1, 2).numpy().astype(np.float64)
-        return pix, coords, {"encoder_ms": 1e3 * (t1 - t0), "head_ms": 1e3 * (t2 - t1)}
+        return pix, coords, timings
 
     def localize(self, image: np.ndarray, K: np.ndarray) -> LocalizationResult:
         t0 = time.perf_counter()

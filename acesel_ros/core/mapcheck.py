@@ -18,10 +18,11 @@ from typing import Mapping, Optional
 import torch
 
 from . import mapfile
-from .encoder import ARCHS
+from .encoder import ARCHS, CHANNELS
 from .errors import MapFormatError
 from .maplayout import (ATTENTION_PREFIX, CENTRE, HeadShape, TensorSpec, attention_specs,
                         dtype_code, head_prefix, head_specs)
+from .scene_memory import PREFIX as MEMORY_PREFIX, memory_specs
 
 MAP_FORMAT = "acesel-map"  # the metadata's "format"
 
@@ -30,6 +31,8 @@ IMAGE_HEIGHT = (32, 4096)
 HEAD_WIDTH = (8, 4096)
 HEAD_BLOCKS = (0, 16)
 NUM_HEADS = (1, 64)
+MEMORY_ROWS = (0, 10_000_000)  # 0 = no scene memory
+MEMORY_DIMS = (1, CHANNELS)
 
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 
@@ -48,6 +51,8 @@ class MapInfo:
     centres: tuple[tuple[float, float, float], ...]  # each head's scene centre (its tensor)
     cluster_centres: tuple[tuple[float, float, float], ...]  # k-means centres, one per head
     has_attention: bool
+    memory_rows: int = 0  # rows of the scene memory (0: the map has none)
+    memory_dims: int = 0
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,8 @@ def _fields(label: str, meta: dict) -> dict:
         raise MapFormatError(f"{label}: cluster_centres {_show(clusters)} is not a list of "
                              f"num_heads ({out['num_heads']}) finite [x, y, z] points")
     out["cluster_centres"] = tuple(points)
+    out["memory_rows"] = _int_field(label, meta, "memory_rows", MEMORY_ROWS) if "memory_rows" in meta else 0
+    out["memory_dims"] = (_int_field(label, meta, "memory_dims", MEMORY_DIMS) if out["memory_rows"] else 0)
     for name in ("config", "summary"):
         if name in meta and not isinstance(meta[name], dict):
             raise MapFormatError(f"{label}: {name} {_show(meta[name])} is not a JSON object")
@@ -125,6 +132,9 @@ def _expected(fields: dict, attention: bool) -> dict[str, TensorSpec]:
     specs = head_specs(fields["head"], fields["num_heads"])
     if attention:
         specs += attention_specs()
+    if fields["memory_rows"]:
+        specs += [TensorSpec(name, shape, dtype_code(dtype)) for name, (shape, dtype) in
+                  memory_specs(fields["memory_rows"], fields["memory_dims"], CHANNELS).items()]
     return {s.name: s for s in specs}
 
 
@@ -132,6 +142,8 @@ def _implied_by(fields: dict, name: str) -> str:
     """Who says what shape tensor `name` must have, as the subject of "imply"."""
     if name.startswith(ATTENTION_PREFIX):
         return "the attention network's layers imply"
+    if name.startswith(MEMORY_PREFIX):
+        return f"memory_rows {fields['memory_rows']}, memory_dims {fields['memory_dims']} imply"
     h = fields["head"]
     return f"head_width {h.width}, head_blocks {h.blocks} imply"
 
@@ -140,19 +152,19 @@ def _compare(label: str, fields: dict, expected: dict[str, TensorSpec],
              found: Mapping[str, tuple[str, tuple[int, ...]]]) -> None:
     """Names, then dtypes and shapes of `found` (name -> (dtype code, shape)) against
     `expected`; MapFormatError naming the first tensor that differs."""
+    h = fields["head"]
+    layout = f"num_heads {fields['num_heads']}, head_width {h.width}, head_blocks {h.blocks}"
+    if fields["memory_rows"]:
+        layout += f", memory_rows {fields['memory_rows']}, memory_dims {fields['memory_dims']}"
     missing = sorted(set(expected) - set(found))
     if missing:
-        h = fields["head"]
         raise MapFormatError(
             f"{label}: tensor {missing[0]} is missing ({len(missing)} of the {len(expected)} "
-            f"tensors that num_heads {fields['num_heads']}, head_width {h.width}, head_blocks "
-            f"{h.blocks} imply)")
+            f"tensors that {layout} imply)")
     extra = sorted(set(found) - set(expected))
     if extra:
-        h = fields["head"]
         raise MapFormatError(
-            f"{label}: unexpected tensor {_show(extra[0])} (num_heads {fields['num_heads']}, "
-            f"head_width {h.width}, head_blocks {h.blocks} imply no such tensor; "
+            f"{label}: unexpected tensor {_show(extra[0])} ({layout} imply no such tensor; "
             f"{len(extra)} unexpected in all)")
     for name, spec in expected.items():
         dtype, shape = found[name]

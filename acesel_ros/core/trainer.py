@@ -28,6 +28,7 @@ from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
+from .scene_memory import SceneMemory, build_memory
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
@@ -199,6 +200,7 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
 
 PROBE_ITERATIONS = 8  # timed iterations of the head-speed probe (the budgeted fill's epoch rule)
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
+MEMORY_RESERVE_S = 6.0  # and for building the scene memory, where there is one
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
@@ -269,6 +271,28 @@ def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.
     return stop
 
 
+@torch.no_grad()
+def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, cfg: MappingConfig,
+                 rng: np.random.Generator) -> SceneMemory:
+    """The scene memory of `memory_rows` buffer rows drawn at random: each row's coordinate is
+    its depth point where it has one (and depth is used), else the prediction of the head of
+    its frame's region (`labels`: frame -> head)."""
+    rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
+    feats = buf.feats[rows]
+    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
+    coords = torch.empty(len(rows), 3)
+    for j, head in enumerate(heads):
+        mine = torch.nonzero(head_of == j).reshape(-1)
+        dev = next(head.parameters()).device
+        for s in range(0, len(mine), 65536):
+            part = mine[s:s + 65536]
+            coords[part] = head(feats[part].to(dev).float()).cpu()
+    if cfg.use_depth:
+        known = buf.gt_valid[rows]
+        coords[known] = buf.gt[rows][known].float()
+    return build_memory(feats, coords, cfg.memory_dims, rng)
+
+
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
     """The mapping images shown in the sampling overlay: among up to 30 spread over the
     sequence, those at these quantiles of edge density (a plain view, a typical one and a
@@ -300,7 +324,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     if "attention" in config.sampling.strategy:
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
     t_buf = time.time()
-    reserve = SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
+    reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
+               + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0))
     deadline = t0 + 60.0 * config.minutes - reserve if config.minutes > 0 else None
     stop, desc = None, "buffer"
     if deadline is not None:
@@ -314,7 +339,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         cluster_centres, labels = kmeans(positions, k, rng)
     else:
         cluster_centres, labels = positions.mean(0, keepdims=True), np.zeros(len(prepared), int)
-    tensors, heads_meta, curves = {}, [], []
+    tensors, heads_meta, curves, heads = {}, [], [], []
     for j in range(k):
         frame_ids = np.nonzero(labels == j)[0]
         keep = torch.from_numpy(np.isin(buf.frame.numpy(), frame_ids))
@@ -327,22 +352,31 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
                                  desc=f"head {j + 1}/{k}", seconds=seconds)
         curves.append(curve)
+        heads.append(head)
         tensors.update(head_tensors(head, j))
         heads_meta.append({"centre": centre.tolist(), "frames": int(len(frame_ids)), "buffer": int(len(sub)),
                            "iterations": curve[-1][0] + 1,  # the curve always logs the last one
                            "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
         tensors.update(attention_tensors(att))
+    t_mem = time.time()
+    memory = None
+    if config.memory_rows > 0:
+        memory = scene_memory(buf, heads, labels, config, rng)
+        tensors.update(memory.tensors())
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
         "budget_s": round(60.0 * config.minutes, 1) if config.minutes > 0 else None,
+        "memory_rows": memory.rows if memory else 0,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
-                                        "heads": round(time.time() - t_head, 1),
+                                        "heads": round(t_mem - t_head, 1),
+                                        "memory": round(time.time() - t_mem, 1),
                                         "total": round(time.time() - t0, 1)}}
     meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,
             "head_blocks": config.head_blocks, "num_heads": k,
+            "memory_rows": memory.rows if memory else 0, "memory_dims": memory.dims if memory else 0,
             "cluster_centres": cluster_centres.tolist(), "config": config.to_dict(),
             "summary": summary}
     mapfile.save_map(output, tensors, meta)

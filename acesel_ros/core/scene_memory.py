@@ -1,0 +1,130 @@
+"""A scene memory: buffer features kept with their scene coordinates, searched by similarity.
+
+A nearest-neighbour lookup among the encoder's features finds the right scene point far more
+often than a head trained for a few minutes on a CPU (docs/experiments.md, "Where queries
+fail: head against feature lookup"). The memory keeps N buffer rows: each row's key is its
+feature whitened onto the buffer's top d principal directions (`core/whitening.py`), scaled to
+unit length and stored as int8, and its coordinate is the row's depth point where the input had
+depth, or else the trained head's prediction for it. A query cell's coordinate is that of the
+key with the largest dot product (cosine similarity) with its own key. The localizer solves a
+pose from these coordinates as from one more head and keeps the pose with the most inliers.
+
+Size: N (d + 12) bytes plus the projection (d x C float16): 50 000 rows of 64 dimensions are
+3.8 MB. Cost per query: one M x d by d x N product and an arg-max (M cells), in chunks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .whitening import Whitening, fit_whitening
+
+PREFIX = "memory."
+KEY_SCALE = 127.0  # unit-length keys are stored as round(127 x key) in int8
+BLOCK = 128  # rows per block of the two-stage arg-max
+
+
+@dataclass
+class SceneMemory:
+    mean: torch.Tensor  # C, float32: the whitening's feature mean
+    proj: torch.Tensor  # d x C, float32: the whitening's projection
+    keys: torch.Tensor  # N x d, int8: unit-length whitened keys x 127
+    coords: torch.Tensor  # N x 3, float32: scene coordinates (world frame, metres)
+
+    def __post_init__(self):
+        self._keys_t = None  # d x N float32 copy of the keys, made on the first search
+
+    @property
+    def rows(self) -> int:
+        return int(self.keys.shape[0])
+
+    @property
+    def dims(self) -> int:
+        return int(self.keys.shape[1])
+
+    def query_keys(self, feats: torch.Tensor) -> torch.Tensor:
+        """M x C features -> M x d unit-length keys."""
+        return F.normalize(Whitening(self.mean, self.proj).apply(feats), dim=1)
+
+    @torch.no_grad()
+    def nearest(self, feats: torch.Tensor, chunk: int = 256) -> torch.Tensor:
+        """M x C features -> the index (M, int64) of each one's most similar row.
+
+        Exact search in chunks of query rows, into one reused similarity buffer (allocating it
+        per chunk costs more than the product). The arg-max runs in two stages, the maxima of
+        blocks of BLOCK rows and then the arg-max inside the best block, about 3x faster on a
+        CPU than one arg-max over all rows. Padding rows carry a similarity of -3 (below any
+        cosine) through one extra key dimension."""
+        kt = self._search_keys(feats.device)
+        q = torch.cat([self.query_keys(feats), torch.ones(len(feats), 1, device=feats.device)], 1)
+        width = kt.shape[1]
+        sims = torch.empty(min(chunk, len(q)), width, device=feats.device)
+        out = torch.empty(len(q), dtype=torch.int64, device=feats.device)
+        for s in range(0, len(q), chunk):
+            part = q[s:s + chunk]
+            o = sims[:len(part)]
+            torch.mm(part, kt, out=o)
+            blocks = o.view(len(part), width // BLOCK, BLOCK)
+            best = blocks.amax(2).argmax(1)
+            within = blocks[torch.arange(len(part), device=feats.device), best].argmax(1)
+            out[s:s + len(part)] = best * BLOCK + within
+        return out
+
+    def _search_keys(self, device) -> torch.Tensor:
+        """(d + 1) x N' float32 keys for the search (N' = rows padded to a multiple of BLOCK)."""
+        if self._keys_t is None or self._keys_t.device != device:
+            n, pad = self.rows, (-self.rows) % BLOCK
+            keys = torch.cat([self.keys.float() / KEY_SCALE, torch.zeros(pad, self.dims)])
+            bias = torch.cat([torch.zeros(n), torch.full((pad,), -3.0)])
+            self._keys_t = torch.cat([keys, bias[:, None]], 1).T.contiguous().to(device)
+        return self._keys_t
+
+    @torch.no_grad()
+    def lookup(self, feats: torch.Tensor) -> torch.Tensor:
+        """M x C features -> M x 3 scene coordinates (those of the most similar rows)."""
+        return self.coords.to(feats.device)[self.nearest(feats)]
+
+    def predict_map(self, feats: torch.Tensor) -> torch.Tensor:
+        """1 x C x H x W (or C x H x W) feature map -> H x W x 3 coordinates, as a head's."""
+        if feats.dim() == 4:
+            feats = feats[0]
+        c, h, w = feats.shape
+        return self.lookup(feats.reshape(c, h * w).T.float()).reshape(h, w, 3)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """The memory's tensors as a map stores them."""
+        return {PREFIX + "mean": self.mean.cpu().float().contiguous(),
+                PREFIX + "proj": self.proj.cpu().float().contiguous(),
+                PREFIX + "keys": self.keys.cpu().to(torch.int8).contiguous(),
+                PREFIX + "coords": self.coords.cpu().float().contiguous()}
+
+    @classmethod
+    def from_tensors(cls, tensors) -> "SceneMemory | None":
+        """The memory of a checked map's tensors; None if the map has none."""
+        if PREFIX + "keys" not in tensors:
+            return None
+        return cls(*(tensors[PREFIX + k] for k in ("mean", "proj", "keys", "coords")))
+
+
+def memory_specs(rows: int, dims: int, channels: int) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    """Name -> (shape, dtype) of the tensors of a memory of `rows` keys of `dims` dimensions."""
+    return {PREFIX + "mean": ((channels,), torch.float32),
+            PREFIX + "proj": ((dims, channels), torch.float32),
+            PREFIX + "keys": ((rows, dims), torch.int8),
+            PREFIX + "coords": ((rows, 3), torch.float32)}
+
+
+def build_memory(feats: torch.Tensor, coords: torch.Tensor, dims: int, rng: np.random.Generator,
+                 white: Whitening | None = None) -> SceneMemory:
+    """A memory of the N x C feature rows `feats` with their N x 3 `coords`, keyed on `dims`
+    whitened dimensions (fitted on these rows unless a whitening of at least `dims` is given)."""
+    if white is None or white.dims < dims:
+        white = fit_whitening(feats, dims, rng)
+    white = Whitening(white.mean, white.proj[:dims].contiguous())
+    keys = F.normalize(white.apply(feats), dim=1)
+    return SceneMemory(white.mean.cpu(), white.proj.cpu(),
+                       (keys * KEY_SCALE).round().clamp(-127, 127).to(torch.int8).cpu(),
+                       coords.detach().float().cpu().contiguous())

@@ -1,0 +1,157 @@
+"""The scene memory: lookup against a float brute force, its labels, its place in the map file
+(checked like every other tensor) and in the localizer (one more head)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from acesel_ros.core import mapfile
+from acesel_ros.core.buffer import Buffer
+from acesel_ros.core.config import preset
+from acesel_ros.core.errors import ConfigError, MapFormatError
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.head import RegressionHead
+from acesel_ros.core.localizer import Localizer
+from acesel_ros.core.mapcheck import check_map
+from acesel_ros.core.scene_memory import KEY_SCALE, SceneMemory, build_memory
+from acesel_ros.core.trainer import scene_memory, train_map
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_lab.scenes.synthetic import generate_scene
+from tiny_config import tiny_preset
+
+
+def encoder_like(n: int, seed: int = 0) -> torch.Tensor:
+    """Non-negative, correlated 512-d rows, as the encoder's features are."""
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(n, 48, generator=g) @ torch.randn(48, 512, generator=g)).relu().half()
+
+
+def test_lookup_finds_each_row_and_agrees_with_a_float_search():
+    feats = encoder_like(6000)
+    coords = torch.randn(6000, 3, generator=torch.Generator().manual_seed(1))
+    mem = build_memory(feats, coords, 32, np.random.default_rng(0))
+    assert mem.keys.dtype == torch.int8 and mem.keys.shape == (6000, 32)
+    assert float((mem.keys.float() / KEY_SCALE).norm(dim=1).sub(1).abs().max()) < 0.03
+    # a row's own feature finds the row, and so its coordinate
+    own = mem.lookup(feats.float())
+    assert float((own == coords).all(1).float().mean()) > 0.995
+    # a perturbed copy finds the same row as a float32 search over unquantised keys does
+    noisy = feats.float() + 0.1 * feats.float().std() * torch.randn(6000, 512, generator=torch.Generator().manual_seed(2))
+    exact_keys = torch.nn.functional.normalize(
+        (feats.float() - mem.mean) @ mem.proj.T, dim=1)
+    exact = (mem.query_keys(noisy) @ exact_keys.T).argmax(1)
+    assert float((mem.nearest(noisy) == exact).float().mean()) > 0.97
+    assert float((exact == torch.arange(6000)).float().mean()) > 0.5  # the noise is not trivial
+    assert int(mem.nearest(noisy).max()) < 6000  # 6000 rows are searched as 47 blocks of 128
+
+
+def test_a_padding_row_never_wins():
+    """130 rows are searched as 2 blocks of 128, the last 126 of them padding. Where every real
+    cosine is -1, a zero padding key would score 0 and win without its -3 bias."""
+    keys = torch.zeros(130, 4, dtype=torch.int8)
+    keys[:, 0] = 127
+    mem = SceneMemory(torch.zeros(4), torch.eye(4), keys, torch.arange(390.0).reshape(130, 3))
+    idx = mem.nearest(torch.tensor([[-1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]))
+    assert idx.tolist() == [0, 0]  # ties go to the first row
+    assert mem.lookup(torch.tensor([[-1.0, 0.0, 0.0, 0.0]])).tolist() == [[0.0, 1.0, 2.0]]
+
+
+def test_memory_tensors_round_trip():
+    mem = build_memory(encoder_like(1000), torch.randn(1000, 3), 16, np.random.default_rng(0))
+    t = mem.tensors()
+    assert {k: (v.dtype, tuple(v.shape)) for k, v in t.items()} == {
+        "memory.mean": (torch.float32, (512,)), "memory.proj": (torch.float32, (16, 512)),
+        "memory.keys": (torch.int8, (1000, 16)), "memory.coords": (torch.float32, (1000, 3))}
+    back = SceneMemory.from_tensors(t)
+    q = encoder_like(50, seed=5).float()
+    assert torch.equal(back.lookup(q), mem.lookup(q))
+    assert SceneMemory.from_tensors({"head0.centre": torch.zeros(3)}) is None
+
+
+def test_memory_rows_take_depth_where_known_and_the_head_of_their_region_elsewhere():
+    n = 4000
+    g = torch.Generator().manual_seed(0)
+    buf = Buffer(feats=encoder_like(n), pix=torch.rand(n, 2, generator=g),
+                 frame=torch.arange(n) % 4, gt=torch.randn(n, 3, generator=g),
+                 gt_valid=torch.arange(n) % 2 == 0)
+    heads = []
+    for value in (5.0, -7.0):  # head j predicts the constant point (value, value, value)
+        h = RegressionHead(512, 16, 0, centre=(value,) * 3)
+        torch.nn.init.zeros_(h.fc3.weight)
+        torch.nn.init.zeros_(h.fc3.bias)
+        heads.append(h.eval())
+    labels = np.array([0, 1, 1, 0])  # frame -> head
+    cfg = preset("cpu", memory_rows=1000, memory_dims=16)
+    mem = scene_memory(buf, heads, labels, cfg, np.random.default_rng(0))
+    assert mem.rows == 1000
+    # each memory row is a buffer row: with depth its ground truth, without it the constant
+    # of the head its frame's region is assigned to (frames 0, 3 -> head 0; 1, 2 -> head 1)
+    gt = {tuple(np.round(r, 5)) for r in buf.gt[buf.gt_valid].numpy()}
+    n_gt = sum(tuple(np.round(r, 5)) in gt for r in mem.coords.numpy())
+    n_h0 = int(((mem.coords - 5.0).abs().sum(1) < 1e-4).sum())
+    n_h1 = int(((mem.coords + 7.0).abs().sum(1) < 1e-4).sum())
+    assert n_gt + n_h0 + n_h1 == 1000
+    assert 400 < n_gt < 600 and 150 < n_h0 < 350 and 150 < n_h1 < 350
+    no_depth = preset("cpu", memory_rows=1000, memory_dims=16, use_depth=False)
+    mem2 = scene_memory(buf, heads, labels, no_depth, np.random.default_rng(0))
+    assert int(((mem2.coords - 5.0).abs().sum(1) < 1e-4).sum() + ((mem2.coords + 7.0).abs().sum(1) < 1e-4).sum()) == 1000
+
+
+def test_memory_settings_are_checked():
+    with pytest.raises(ConfigError, match="memory_rows"):
+        preset("cpu", memory_rows=-1)
+    with pytest.raises(ConfigError, match="memory_dims"):
+        preset("cpu", memory_dims=0)
+
+
+@pytest.fixture(scope="module")
+def memory_map(tmp_path_factory):
+    root = tmp_path_factory.mktemp("memory")
+    scene = generate_scene(root / "scene", seed=11, n_train=60, n_test=12, height=240)
+    frames = read_ace_folder(scene, "train")
+    out = root / "scene.acesel"
+    summary = train_map(frames, out, tiny_preset(max_iterations=200, memory_rows=20_000, memory_dims=64), progress=False)
+    return root, scene, out, summary
+
+
+def test_a_map_with_a_memory_is_checked_and_sized(memory_map):
+    root, _, out, summary = memory_map
+    info = check_map(out).info
+    assert (info.memory_rows, info.memory_dims) == (20_000, 64)
+    assert summary["memory_rows"] == 20_000 and summary["time_s"]["memory"] >= 0
+    # a header that claims another size is refused, naming the tensor and the fields
+    checked = check_map(out)
+    meta = {**checked.metadata, "memory_rows": 20_001}
+    bad = root / "bad.acesel"
+    mapfile.save_map(bad, dict(checked.tensors), meta)
+    with pytest.raises(MapFormatError, match=r"memory\.keys has shape \[20000, 64\], but memory_rows 20001, memory_dims 64 imply \[20001, 64\]"):
+        check_map(bad)
+    # and one whose tensors lack the memory its metadata announces
+    mapfile.save_map(bad, {k: v for k, v in checked.tensors.items() if not k.startswith("memory.")},
+                     checked.metadata)
+    with pytest.raises(MapFormatError, match="memory.coords is missing.*memory_rows 20000"):
+        check_map(bad)
+
+
+def test_the_localizer_solves_from_the_memory_when_the_head_knows_nothing(memory_map):
+    """With every head output zeroed the head predicts one point for all cells (no pose); the
+    memory alone then localizes the queries, and the result names it as the source."""
+    root, scene, out, _ = memory_map
+    checked = check_map(out)
+    tensors = dict(checked.tensors)
+    tensors["head0.fc3.weight"] = torch.zeros_like(tensors["head0.fc3.weight"])
+    tensors["head0.fc3.bias"] = torch.zeros_like(tensors["head0.fc3.bias"])
+    blind = root / "blind.acesel"
+    mapfile.save_map(blind, tensors, checked.metadata)
+    loc = Localizer(blind, device="cpu")
+    assert loc.memory is not None and loc.memory.rows == 20_000
+    errors, sources = [], []
+    for f in read_ace_folder(scene, "test"):
+        r = loc.localize(f.load_image(), f.K)
+        sources.append(r.head)
+        errors.append(pose_error(r.pose, f.pose)[::-1] if r.ok else (np.inf, np.inf))  # (m, deg)
+        assert "memory_ms" in r.timings
+    good = sum(t < 0.10 and a < 5.0 for t, a in errors)
+    assert good >= 8, errors  # the zeroed head alone localizes none
+    assert all(s == 1 for s, (t, _) in zip(sources, errors) if np.isfinite(t))
