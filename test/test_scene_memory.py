@@ -155,3 +155,15 @@ def test_the_localizer_solves_from_the_memory_when_the_head_knows_nothing(memory
     good = sum(t < 0.10 and a < 5.0 for t, a in errors)
     assert good >= 8, errors  # the zeroed head alone localizes none
     assert all(s == 1 for s, (t, _) in zip(sources, errors) if np.isfinite(t))
+
+
+def test_the_lab_strips_a_memory_into_a_valid_map_of_the_same_heads(memory_map, tmp_path):
+    from acesel_lab.diagnostics.memory_split import without_memory
+
+    _, _, out, _ = memory_map
+    plain = without_memory(out, tmp_path)
+    a, b = check_map(out), check_map(plain)
+    assert b.info.memory_rows == 0 and not any(k.startswith("memory.") for k in b.tensors)
+    assert {k: v for k, v in a.tensors.items() if not k.startswith("memory.")}.keys() == b.tensors.keys()
+    assert all(torch.equal(a.tensors[k], b.tensors[k]) for k in b.tensors)
+    assert Localizer(plain, device="cpu").memory is None

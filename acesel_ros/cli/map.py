@@ -61,9 +61,12 @@ def _main(argv) -> int:
     print(f"map: {out} ({s['map_bytes'] / 1e6:.1f} MB) from {s['frames']} frames"
           f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
           f"{len(s['heads'])} head(s), buffer {s['buffer']}, "
-          f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations; time {t['total']:.0f} s "
+          f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations"
+          f"{', scene memory of ' + str(s['memory_rows']) + ' rows' if s['memory_rows'] else ''}; "
+          f"time {t['total']:.0f} s "
           f"{'' if not s['budget_s'] else '(budget ' + format(s['budget_s'], '.0f') + ' s) '}"
-          f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}); "
+          f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}"
+          f"{', memory ' + format(t['memory'], '.0f') if s['memory_rows'] else ''}); "
           f"plots in {plots}")
     return 0
 

@@ -6,9 +6,10 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
 - `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
   head on whitened features with batch 2048 for as many iterations as fit in the rest
-  (docs/method.md, "Head training under a time budget"). On 80-frame rooms it
-  maps in 29-49 % of `cpu_wide`'s time (two machines) and is behind within 5 cm / 5°; given
-  13 minutes (70 % of `cpu_wide`'s time) it came level within 10 cm / 5°.
+  (docs/method.md, "Head training under a time budget"), and the map keeps a scene memory of
+  50 000 buffer rows (docs/method.md, "Scene memory"). With the memory it mapped an 80-frame
+  room in 15 % of `cpu_wide`'s time and beat it on the two generated rooms (with depth); on a
+  real RGB-only capture it is one query behind; its queries take about 250 ms longer.
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
@@ -106,7 +107,7 @@ PRESETS = {
     # a wall-clock budget instead of a schedule: buffer and head iterations sized to this machine
     "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
                "epochs": 50.0, "batch_size": 2048,
-               "whiten_dims": 128},
+               "whiten_dims": 128, "memory_rows": 50_000, "memory_dims": 32},
 }
 
 
