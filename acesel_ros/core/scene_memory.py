@@ -9,8 +9,8 @@ depth, or else the trained head's prediction for it. A query cell's coordinate i
 key with the largest dot product (cosine similarity) with its own key. The localizer solves a
 pose from these coordinates as from one more head and keeps the pose with the most inliers.
 
-Size: N (d + 12) bytes plus the projection (d x C float16): 50 000 rows of 64 dimensions are
-3.8 MB. Cost per query: one M x d by d x N product and an arg-max (M cells), in chunks.
+Size: N (d + 12) bytes plus the projection and mean ((d + 1) x C float32): 50 000 rows of 32
+dimensions are 2.3 MB. Cost per query: one M x d by d x N product and an arg-max (M cells), in chunks.
 """
 from __future__ import annotations
 

@@ -279,17 +279,16 @@ def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, c
     its frame's region (`labels`: frame -> head)."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
     feats = buf.feats[rows]
-    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
+    known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
     coords = torch.empty(len(rows), 3)
-    for j, head in enumerate(heads):
-        mine = torch.nonzero(head_of == j).reshape(-1)
+    coords[known] = buf.gt[rows][known].float()
+    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
+    for j, head in enumerate(heads):  # only the rows without a depth point ask a head
+        mine = torch.nonzero((head_of == j) & ~known).reshape(-1)
         dev = next(head.parameters()).device
         for s in range(0, len(mine), 65536):
             part = mine[s:s + 65536]
             coords[part] = head(feats[part].to(dev).float()).cpu()
-    if cfg.use_depth:
-        known = buf.gt_valid[rows]
-        coords[known] = buf.gt[rows][known].float()
     return build_memory(feats, coords, cfg.memory_dims, rng)
 
 
