@@ -14,6 +14,7 @@ from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.mapcheck import check_map
+from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.scene_memory import KEY_SCALE, SceneMemory, build_memory
 from acesel_ros.core.trainer import scene_memory, train_map
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -82,9 +83,14 @@ def test_memory_rows_take_depth_where_known_and_the_head_of_their_region_elsewhe
         torch.nn.init.zeros_(h.fc3.bias)
         heads.append(h.eval())
     labels = np.array([0, 1, 1, 0])  # frame -> head
+    # four frames from one camera centre: no ray pair has parallax, so nothing is triangulated
+    frames = [PreparedFrame(f"f{i}", np.zeros((48, 64), np.uint8), np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]),
+                            np.eye(4), None) for i in range(4)]
     cfg = preset("cpu", memory_rows=1000, memory_dims=16)
-    mem = scene_memory(buf, heads, labels, cfg, np.random.default_rng(0))
-    assert mem.rows == 1000
+    built = scene_memory(buf, heads, labels, frames, cfg, np.random.default_rng(0))
+    mem = built.memory
+    assert mem.rows == 1000 and built.triangulated_rows == 0
+    assert built.depth_rows + built.head_rows == 1000
     # each memory row is a buffer row: with depth its ground truth, without it the constant
     # of the head its frame's region is assigned to (frames 0, 3 -> head 0; 1, 2 -> head 1)
     gt = {tuple(np.round(r, 5)) for r in buf.gt[buf.gt_valid].numpy()}
@@ -94,8 +100,34 @@ def test_memory_rows_take_depth_where_known_and_the_head_of_their_region_elsewhe
     assert n_gt + n_h0 + n_h1 == 1000
     assert 400 < n_gt < 600 and 150 < n_h0 < 350 and 150 < n_h1 < 350
     no_depth = preset("cpu", memory_rows=1000, memory_dims=16, use_depth=False)
-    mem2 = scene_memory(buf, heads, labels, no_depth, np.random.default_rng(0))
+    mem2 = scene_memory(buf, heads, labels, frames, no_depth, np.random.default_rng(0)).memory
     assert int(((mem2.coords - 5.0).abs().sum(1) < 1e-4).sum() + ((mem2.coords + 7.0).abs().sum(1) < 1e-4).sum()) == 1000
+
+
+def test_memory_rows_without_depth_are_triangulated_from_the_mapping_poses():
+    from test_triangulation import K, orbit, views
+
+    points = np.random.default_rng(5).uniform([-1, -1, 4], [1, 1, 6], (300, 3))
+    c2ws = orbit(9, step_deg=5.0, step_m=0.2)
+    pix, frame, pid = views(points, c2ws)
+    feats = encoder_like(len(points), seed=7)[pid]  # a point looks the same in every frame
+    buf = Buffer(feats=feats, pix=torch.from_numpy(pix).float(), frame=torch.from_numpy(frame),
+                 gt=torch.zeros(len(pid), 3), gt_valid=torch.zeros(len(pid), dtype=torch.bool))
+    frames = [PreparedFrame(f"f{i}", np.zeros((480, 640), np.uint8), K, T, None) for i, T in enumerate(c2ws)]
+    head = RegressionHead(512, 16, 0, centre=(9.0,) * 3)
+    torch.nn.init.zeros_(head.fc3.weight)
+    torch.nn.init.zeros_(head.fc3.bias)
+    cfg = preset("cpu", memory_rows=1500, memory_dims=32)
+    built = scene_memory(buf, [head.eval()], np.zeros(9, np.int64), frames, cfg, np.random.default_rng(0))
+    assert built.depth_rows == 0 and built.triangulated_rows > 1400
+    assert built.triangulated_rows + built.head_rows == 1500
+    # each memory row's coordinate: its true point if triangulated, the head's constant if not
+    truth = torch.from_numpy(points).float()
+    d = torch.cdist(built.memory.coords, truth).min(1).values
+    on_head = (built.memory.coords - 9.0).abs().sum(1) < 1e-4
+    assert int(on_head.sum()) == built.head_rows
+    tri = d[~on_head]  # a point's rows in other frames are not all in the memory, so some matches are wrong
+    assert float(tri.median()) < 1e-3 and float((tri < 0.02).float().mean()) > 0.95
 
 
 def test_memory_settings_are_checked():

@@ -62,13 +62,22 @@ def _main(argv) -> int:
           f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
           f"{len(s['heads'])} head(s), buffer {s['buffer']}, "
           f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations"
-          f"{', scene memory of ' + str(s['memory_rows']) + ' rows' if s['memory_rows'] else ''}; "
+          f"{memory_line(s)}; "
           f"time {t['total']:.0f} s "
           f"{'' if not s['budget_s'] else '(budget ' + format(s['budget_s'], '.0f') + ' s) '}"
           f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}"
           f"{', memory ' + format(t['memory'], '.0f') if s['memory_rows'] else ''}); "
           f"plots in {plots}")
     return 0
+
+
+def memory_line(s: dict) -> str:
+    """', scene memory of N rows (labels: a from depth, b triangulated, c by the head)', or ''."""
+    if not s["memory_rows"]:
+        return ""
+    lab = s["memory_labels"]
+    return (f", scene memory of {s['memory_rows']} rows (labels: {lab['depth']} from depth, "
+            f"{lab['triangulated']} triangulated, {lab['head']} by the head)")
 
 
 def main(argv=None) -> int:

@@ -28,7 +28,8 @@ from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-from .scene_memory import SceneMemory, build_memory
+from .scene_memory import KEY_SCALE, SceneMemory, build_memory
+from .triangulation import triangulate_rows
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
@@ -271,25 +272,39 @@ def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.
     return stop
 
 
+@dataclass
+class BuiltMemory:
+    memory: SceneMemory
+    depth_rows: int  # rows labelled with their depth point
+    triangulated_rows: int  # rows labelled by triangulation from the mapping poses
+    head_rows: int  # rows labelled with their head's prediction
+
+
 @torch.no_grad()
-def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, cfg: MappingConfig,
-                 rng: np.random.Generator) -> SceneMemory:
-    """The scene memory of `memory_rows` buffer rows drawn at random: each row's coordinate is
-    its depth point where it has one (and depth is used), else the prediction of the head of
-    its frame's region (`labels`: frame -> head)."""
+def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
+                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
+    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
+    its depth point where it has one (and depth is used); else its point triangulated from the
+    other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
+    holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
     feats = buf.feats[rows]
     known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
-    coords = torch.empty(len(rows), 3)
+    memory = build_memory(feats, torch.zeros(len(rows), 3), cfg.memory_dims, rng)
+    coords = memory.coords
     coords[known] = buf.gt[rows][known].float()
+    tri = triangulate_rows(memory.keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
+                           np.stack([f.K for f in frames]), np.stack([f.c2w for f in frames]))
+    coords[tri.valid] = tri.points[tri.valid]
+    rest = ~known & ~tri.valid
     head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
-    for j, head in enumerate(heads):  # only the rows without a depth point ask a head
-        mine = torch.nonzero((head_of == j) & ~known).reshape(-1)
+    for j, head in enumerate(heads):  # only the rows left unlabelled ask a head
+        mine = torch.nonzero((head_of == j) & rest).reshape(-1)
         dev = next(head.parameters()).device
         for s in range(0, len(mine), 65536):
             part = mine[s:s + 65536]
             coords[part] = head(feats[part].to(dev).float()).cpu()
-    return build_memory(feats, coords, cfg.memory_dims, rng)
+    return BuiltMemory(memory, int(known.sum()), int(tri.valid.sum()), int(rest.sum()))
 
 
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
@@ -359,14 +374,18 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     if att is not None:
         tensors.update(attention_tensors(att))
     t_mem = time.time()
-    memory = None
+    memory, memory_labels = None, None
     if config.memory_rows > 0:
-        memory = scene_memory(buf, heads, labels, config, rng)
+        built = scene_memory(buf, heads, labels, prepared, config, rng)
+        memory = built.memory
         tensors.update(memory.tensors())
+        memory_labels = {"depth": built.depth_rows, "triangulated": built.triangulated_rows,
+                         "head": built.head_rows}
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
         "budget_s": round(60.0 * config.minutes, 1) if config.minutes > 0 else None,
         "memory_rows": memory.rows if memory else 0,
+        "memory_labels": memory_labels,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
                                         "heads": round(t_mem - t_head, 1),

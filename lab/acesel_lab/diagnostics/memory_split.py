@@ -7,8 +7,8 @@
 The first form scores MAP as it is and a copy without its memory tensors (the same heads, so
 the difference is the memory's alone). The second gives a map made without a memory one: the
 product's `trainer.scene_memory` over the scene's buffer as `head_recipes` caches it (--base's
-buffer settings, seed 0), labelled with the map's own head where a row has no depth, and
-scores the map with and without it. The map with the memory is written beside MAP as
+buffer settings, seed 0), labelled as the product labels it (depth, else triangulation, else
+the map's own head), and scores the map with and without it. The map with the memory is written beside MAP as
 MAP_STEM_memory.acesel. Generated scenes are in metres (`--metric`); real captures are scored in
 shares of the camera spread, as `minutes_curve` does.
 """
@@ -28,6 +28,7 @@ from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.maplayout import build_head
+from acesel_ros.core.prepared import prepare
 from acesel_ros.core.scene_memory import PREFIX
 from acesel_ros.core.trainer import scene_memory
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -46,8 +47,9 @@ def with_memory(map_path: Path, scene: Path, rows: int, dims: int, cache: Path, 
     encoder, _ = load_encoder(None, torch.device("cpu"))
     buf = cached_buffer(scene, cache, cfg, encoder, torch.device("cpu"))
     head = build_head(checked.tensors, checked.info.head, 0)
-    frames = len(read_ace_folder(scene, "train"))
-    mem = scene_memory(buf, [head], np.zeros(frames, np.int64), cfg, np.random.default_rng(0))
+    frames = [prepare(f, cfg.image_height, cfg.use_depth) for f in read_ace_folder(scene, "train")]
+    mem = scene_memory(buf, [head], np.zeros(len(frames), np.int64), frames, cfg,
+                       np.random.default_rng(0)).memory
     out = map_path.with_name(map_path.stem + "_memory.acesel")
     meta = {**checked.metadata, "memory_rows": mem.rows, "memory_dims": mem.dims}
     mapfile.save_map(out, {**checked.tensors, **mem.tensors()}, meta)
