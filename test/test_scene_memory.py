@@ -189,6 +189,31 @@ def test_the_localizer_solves_from_the_memory_when_the_head_knows_nothing(memory
     assert all(s == 1 for s, (t, _) in zip(sources, errors) if np.isfinite(t))
 
 
+def test_the_memory_pose_goes_first_and_the_heads_answer_where_it_finds_none(memory_map, tmp_path):
+    """A memory whose coordinates are one point finds no pose, so the heads answer, exactly as
+    in the map without a memory; a working memory answers every query it finds a pose for,
+    whatever the head's inlier count."""
+    from acesel_lab.diagnostics.memory_split import without_memory
+
+    root, scene, out, _ = memory_map
+    checked = check_map(out)
+    tensors = {**checked.tensors, "memory.coords": torch.zeros_like(checked.tensors["memory.coords"])}
+    deaf = root / "deaf_memory.acesel"
+    mapfile.save_map(deaf, tensors, checked.metadata)
+    with_deaf, plain, full = (Localizer(p, device="cpu") for p in (deaf, without_memory(out, tmp_path), out))
+    frames = read_ace_folder(scene, "test")
+    memory_answers = 0
+    for f in frames:
+        a, b = with_deaf.localize(f.load_image(), f.K), plain.localize(f.load_image(), f.K)
+        assert a.head == 0 and a.ok == b.ok and a.inliers == b.inliers
+        if a.ok:
+            assert np.allclose(a.pose, b.pose)
+        r = full.localize(f.load_image(), f.K)
+        memory_answers += r.head == 1
+        assert r.head == 0 or r.ok
+    assert memory_answers >= 8
+
+
 def test_the_lab_strips_a_memory_into_a_valid_map_of_the_same_heads(memory_map, tmp_path):
     from acesel_lab.diagnostics.memory_split import without_memory
 

@@ -3,8 +3,12 @@
 The map is read through `mapcheck.check_map` (refused with one line if any field or tensor is
 out of bounds). The localizer resizes the image to the map's model height (K scaled), encodes
 it, lets every head of the map predict a scene coordinate per feature cell (and the map's scene
-memory, if it has one, look one up: core/scene_memory.py), solves RANSAC PnP per head and for
-the memory, and keeps the pose with the most inliers.
+memory, if it has one, look one up: core/scene_memory.py), and solves RANSAC PnP. A map with a
+memory takes the memory's pose where it is found (enough inliers); otherwise, and for a map
+without a memory, every head's pose is solved and the one with the most inliers is kept. The
+memory goes first because its coordinates are depth points or triangulated ones, while a head's
+smooth predictions gather more inliers around a less accurate pose (docs/experiments.md,
+"Choosing between the memory and the head").
 """
 from __future__ import annotations
 
@@ -90,10 +94,13 @@ class Localizer:
         pix, coords, timings = self.predict(grey)
         t1 = time.perf_counter()
         best, best_j = None, -1
-        for j, xyz in enumerate(coords):
-            res = solve_pose(pix, xyz, Ks, self.solver)
-            if best is None or res.inliers > best.inliers:
-                best, best_j = res, j
+        if self.memory is not None:  # the memory's coordinates are the last list
+            best, best_j = solve_pose(pix, coords[-1], Ks, self.solver), len(coords) - 1
+        if best is None or not best.ok:
+            for j, xyz in enumerate(coords[:len(self.heads)]):
+                res = solve_pose(pix, xyz, Ks, self.solver)
+                if best is None or res.inliers > best.inliers:
+                    best, best_j = res, j
         timings["ransac_ms"] = 1e3 * (time.perf_counter() - t1)
         total = 1e3 * (time.perf_counter() - t0)
         return LocalizationResult(bool(best.ok), best.pose if best.ok else None, int(best.inliers),

@@ -5,9 +5,10 @@ often than a head trained for a few minutes on a CPU (docs/experiments.md, "Wher
 fail: head against feature lookup"). The memory keeps N buffer rows: each row's key is its
 feature whitened onto the buffer's top d principal directions (`core/whitening.py`), scaled to
 unit length and stored as int8, and its coordinate is the row's depth point where the input had
-depth, or else the trained head's prediction for it. A query cell's coordinate is that of the
+depth, else its point triangulated from the mapping poses (`core/triangulation.py`), else the
+trained head's prediction for it. A query cell's coordinate is that of the
 key with the largest dot product (cosine similarity) with its own key. The localizer solves a
-pose from these coordinates as from one more head and keeps the pose with the most inliers.
+pose from these coordinates first, and falls back to the heads where it finds none.
 
 Size: N (d + 12) bytes plus the projection and mean ((d + 1) x C float32): 50 000 rows of 32
 dimensions are 2.3 MB. Cost per query: one M x d by d x N product and an arg-max (M cells), in chunks.
