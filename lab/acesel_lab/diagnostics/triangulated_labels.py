@@ -9,7 +9,8 @@ triangulates them (`core/triangulation.py`). Where the scene has depth, prints e
 share of labelled rows and their error against the depth point; with --map (a single-head
 map), also the map's head's error on the same rows. With --map and --score, writes the map with
 a memory labelled by triangulation where it holds and by the head elsewhere, beside MAP as
-MAP_STEM_tri.acesel, and scores it against the head-labelled memory.
+MAP_STEM_tri.acesel, and scores it against a memory of the triangulated rows alone and one
+labelled by the head alone.
 """
 from __future__ import annotations
 
@@ -108,7 +109,12 @@ def _main(argv) -> int:
         ref = build_memory(feats, head_pred, args.dims, np.random.default_rng(0))
         out_h = Path(args.map).with_name(Path(args.map).stem + "_headmem.acesel")
         mapfile.save_map(out_h, {**tensors, **ref.tensors()}, meta)
-        for name, path in (("triangulated + head", out), ("head only", out_h)):
+        keep = best.valid
+        only = build_memory(feats[keep], best.points[keep], args.dims, np.random.default_rng(0))
+        out_t = Path(args.map).with_name(Path(args.map).stem + "_trionly.acesel")
+        mapfile.save_map(out_t, {**tensors, **only.tensors()},
+                         {**meta, "memory_rows": only.rows, "memory_dims": only.dims})
+        for name, path in (("triangulated + head", out), ("triangulated rows only", out_t), ("head only", out_h)):
             print(f"{name}: {score(scene, args.metric, path, 'cpu')}", flush=True)
     return 0
 
