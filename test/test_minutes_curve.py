@@ -1,10 +1,11 @@
-"""The minutes curve's scoring: metres for generated scenes, shares of the camera spread for
+"""The minutes curve's method specs and scoring: metres for generated scenes, shares of the camera spread for
 real captures (5 "cm" = 1 % of the spread, 10 = 2 %)."""
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from acesel_lab.diagnostics import minutes_curve as mc
 
@@ -71,3 +72,12 @@ def test_score_applies_the_query_transform_to_the_query_images_as_read(monkeypat
     assert seen[0].shape == (4, 6) and int(seen[0][0, 0]) == 255 - 100  # it saw the colour image
     mc.score(None, False, None)
     assert seen[1].shape == (4, 6, 3) and int(seen[1][0, 0, 1]) == 100  # no transform: as read
+
+
+def test_a_method_names_its_preset_settings_and_mapping_seed():
+    from acesel_lab.diagnostics.minutes_curve import parse_method
+
+    assert parse_method("tri_s1=budget,seed=1,memory_rows=2000") == ("tri_s1", "budget", {"memory_rows": 2000, "seed": 1})
+    assert parse_method("ace=cpu_wide") == ("ace", "cpu_wide", {})
+    with pytest.raises(Exception, match="heads"):
+        parse_method("x=budget,heads=2")  # a flag of its own in acesel-map, not a --set field

@@ -131,12 +131,13 @@ def _midpoints(o1, d1, o2, d2):
 
 @torch.no_grad()
 def triangulate(rows: Rays, pool: Rays, matches: Matches, max_px: float, min_angle_deg: float,
-                min_views: int, min_rel_score: float = 0.0) -> Triangulated:
+                min_views: int) -> Triangulated:
     """Each row's point from its matches' rays (module doc); `min_views` counts the row's own
-    ray, and matches less similar than `min_rel_score` x the row's best match are not used."""
+    ray. Every match of non-negative similarity is used, however far below the row's best
+    (docs/experiments.md, "Triangulated memory labels"); empty slots (score -2) are not."""
     n, k = matches.index.shape
     cand = _take(pool, matches.index)  # N x k
-    usable = matches.score >= min_rel_score * matches.score[:, :1]
+    usable = matches.score >= 0.0
     mid, s, t = _midpoints(rows.origin[:, None], rows.direction[:, None], cand.origin, cand.direction)
     cos_par = (rows.direction[:, None] * cand.direction).sum(-1)
     ok = usable & (s > 0) & (t > 0) & (cos_par < np.cos(np.radians(min_angle_deg)))

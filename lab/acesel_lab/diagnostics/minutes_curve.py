@@ -45,7 +45,11 @@ def parse_method(spec: str) -> tuple[str, str, dict]:
     name, *fields = rest.split(",")
     if not curve or not name:
         raise SystemExit(f"--method {spec!r}: expected CURVE=PRESET[,FIELD=VALUE...]")
-    return curve, name, settings(argparse.Namespace(set=fields))
+    seed = [f for f in fields if f.startswith("seed=")]  # the mapping seed (a flag of its own in acesel-map)
+    over = settings(argparse.Namespace(set=[f for f in fields if not f.startswith("seed=")]))
+    if seed:
+        over["seed"] = int(seed[-1].partition("=")[2])
+    return curve, name, over
 
 
 def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto") -> dict:
@@ -136,7 +140,8 @@ def write_report(rows: list[dict], out: Path) -> None:
 def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
-    p.add_argument("--method", action="append", required=True, metavar="CURVE=PRESET[,F=V...]")
+    p.add_argument("--method", action="append", required=True, metavar="CURVE=PRESET[,F=V...]",
+                   help="F: a --set field of acesel-map, or seed (the mapping seed)")
     p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
     p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
     p.add_argument("--train", type=int, default=80)

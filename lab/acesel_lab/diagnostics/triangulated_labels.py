@@ -56,7 +56,6 @@ def _main(argv) -> int:
     p.add_argument("--max-px", default="4,8")
     p.add_argument("--min-angle", type=float, default=2.0)
     p.add_argument("--min-views", type=int, default=3)
-    p.add_argument("--min-rel", default="0")
     p.add_argument("--cache", default="runs/head_cache")
     p.add_argument("--base", default="cpu_wide")
     args = p.parse_args(argv)
@@ -86,12 +85,11 @@ def _main(argv) -> int:
         if has_gt.any():
             print(f"head labels: {_errors(head_pred[has_gt], gt[has_gt])}", flush=True)
     best = None
-    settings = [(float(a), float(r)) for a in args.max_px.split(",") for r in args.min_rel.split(",")]
-    for max_px, rel in settings:
+    for max_px in [float(x) for x in args.max_px.split(",")]:
         t = time.perf_counter()
-        tri = triangulate(rays, rays, matches, max_px, args.min_angle, args.min_views, rel)
+        tri = triangulate(rays, rays, matches, max_px, args.min_angle, args.min_views)
         dt = time.perf_counter() - t
-        line = {"max_px": max_px, "min_rel": rel, "labelled": round(float(tri.valid.float().mean()), 3), "s": round(dt, 1)}
+        line = {"max_px": max_px, "labelled": round(float(tri.valid.float().mean()), 3), "s": round(dt, 1)}
         m = tri.valid & has_gt
         if has_gt.any():
             line["triangulated"] = _errors(tri.points[m], gt[m])
