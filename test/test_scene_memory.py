@@ -152,6 +152,13 @@ def test_a_map_with_a_memory_is_checked_and_sized(memory_map):
     info = check_map(out).info
     assert (info.memory_rows, info.memory_dims) == (20_000, 64)
     assert summary["memory_rows"] == 20_000 and summary["time_s"]["memory"] >= 0
+    labels = summary["memory_labels"]
+    assert sum(labels.values()) == 20_000 and labels["depth"] > 15_000  # the generated room has depth
+    from acesel_ros.cli.map import memory_line
+
+    assert memory_line(summary) == (f", scene memory of 20000 rows (labels: {labels['depth']} from depth, "
+                                    f"{labels['triangulated']} triangulated, {labels['head']} by the head)")
+    assert memory_line({"memory_rows": 0, "memory_labels": None}) == ""
     # a header that claims another size is refused, naming the tensor and the fields
     checked = check_map(out)
     meta = {**checked.metadata, "memory_rows": 20_001}

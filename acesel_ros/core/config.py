@@ -7,10 +7,10 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
   head on whitened features with batch 2048 for as many iterations as fit in the rest
   (docs/method.md, "Head training under a time budget"), and the map keeps a scene memory of
-  50 000 buffer rows (docs/method.md, "Scene memory"). With the memory it mapped an 80-frame
-  room in 15 % of `cpu_wide`'s time and beat it on the three generated scenes (with depth); on
-  the real RGB-only captures it is level in the median and behind on fox within 2 % of the
-  camera spread; its queries take about 150-300 ms longer.
+  50 000 buffer rows (docs/method.md, "Scene memory"). It mapped an 80-frame room in 24 % of
+  `cpu_wide`'s time and beat it on the three generated scenes (with depth); on the real
+  RGB-only fox capture it is level within 1 % of the camera spread and behind within 2 % on
+  average (docs/benchmarks.md, "Side by side"); its queries take about 30-190 ms longer.
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
