@@ -103,3 +103,15 @@ def test_triangulate_rows_labels_only_the_rows_asked_and_finds_matches_by_key():
     assert int(t.views[t.valid].min()) >= MIN_VIEWS
     err = (t.points.double() - torch.from_numpy(points[pid])).norm(dim=1)[t.valid]
     assert float(err.max()) < 1e-3
+
+
+def test_rows_of_one_frame_have_no_match_and_no_point():
+    """With every row in one frame there is nothing to match: the empty slots (padding of the
+    search) are never used and nothing is triangulated."""
+    keys = F.normalize(torch.randn(50, 8, generator=torch.Generator().manual_seed(1)), dim=1)
+    frame = torch.zeros(50, dtype=torch.int64)
+    m = match_rows(keys, frame, keys, frame, 8)
+    assert bool((m.score == -2).all()) and int(m.index.max()) < 50
+    pix = torch.rand(50, 2) * 400
+    t = triangulate_rows(keys, frame, pix, torch.ones(50, dtype=torch.bool), K[None], orbit(1))
+    assert not t.valid.any()

@@ -89,7 +89,9 @@ def match_rows(keys: torch.Tensor, frame: torch.Tensor, pool_keys: torch.Tensor,
             top_b = blocks.amax(2).topk(kb, dim=1).indices  # m x kb
             cand = blocks[torch.arange(len(rows))[:, None], top_b].reshape(len(rows), -1)
             v, i = cand.topk(k, dim=1)
-            index[rows] = order_p[top_b.gather(1, i // BLOCK) * BLOCK + i % BLOCK]
+            # a slot left without a row of another frame (score -2) may point at padding
+            at = (top_b.gather(1, i // BLOCK) * BLOCK + i % BLOCK).clamp(max=n_pool - 1)
+            index[rows] = order_p[at]
             score[rows] = v
     return Matches(index, score)
 
