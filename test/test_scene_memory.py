@@ -16,7 +16,7 @@ from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.scene_memory import KEY_SCALE, SceneMemory, build_memory
-from acesel_ros.core.trainer import scene_memory, train_map
+from acesel_ros.core.trainer import draft_memory, scene_memory, train_map
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_lab.scenes.synthetic import generate_scene
 from tiny_config import tiny_preset
@@ -130,11 +130,42 @@ def test_memory_rows_without_depth_are_triangulated_from_the_mapping_poses():
     assert float(tri.median()) < 1e-3 and float((tri < 0.02).float().mean()) > 0.95
 
 
+def test_pseudo_depth_gives_the_triangulated_rows_their_points_as_ground_truth():
+    """Drafted before the heads train, the memory's triangulated rows become 3-D targets: those
+    buffer rows, and only those, take their triangulated point as ground truth."""
+    from test_triangulation import K, orbit, views
+
+    points = np.random.default_rng(5).uniform([-1, -1, 4], [1, 1, 6], (300, 3))
+    c2ws = orbit(9, step_deg=5.0, step_m=0.2)
+    pix, frame, pid = views(points, c2ws)
+    n = len(pid)
+    depth = torch.arange(n) % 5 == 0  # a fifth of the rows carry a depth point already
+    truth = torch.from_numpy(points[pid]).float()
+    buf = Buffer(feats=encoder_like(len(points), seed=7)[pid], pix=torch.from_numpy(pix).float(),
+                 frame=torch.from_numpy(frame), gt=torch.where(depth[:, None], truth, torch.zeros(n, 3)),
+                 gt_valid=depth)
+    frames = [PreparedFrame(f"f{i}", np.zeros((480, 640), np.uint8), K, T, None) for i, T in enumerate(c2ws)]
+    draft = draft_memory(buf, frames, preset("cpu", memory_rows=1500, memory_dims=32, pseudo_depth=True),
+                         np.random.default_rng(0))
+    assert int(draft.known.sum()) > 200 and int(draft.triangulated.sum()) > 1000
+    assert not bool((draft.known & draft.triangulated).any())
+    taught = draft.pseudo_depth(buf)
+    added = taught.gt_valid & ~buf.gt_valid
+    assert int(added.sum()) == int(draft.triangulated.sum())
+    assert torch.equal(torch.nonzero(added).reshape(-1), draft.rows[draft.triangulated])
+    assert torch.equal(taught.gt[buf.gt_valid], buf.gt[buf.gt_valid])  # depth points untouched
+    err = (taught.gt[added] - truth[added]).norm(dim=1)
+    assert float(err.median()) < 1e-3 and float((err < 0.02).float().mean()) > 0.95
+    assert not bool(buf.gt_valid[added].any())  # the buffer itself is not changed
+
+
 def test_memory_settings_are_checked():
     with pytest.raises(ConfigError, match="memory_rows"):
         preset("cpu", memory_rows=-1)
     with pytest.raises(ConfigError, match="memory_dims"):
         preset("cpu", memory_dims=0)
+    with pytest.raises(ConfigError, match="pseudo_depth"):
+        preset("cpu", pseudo_depth=True)
 
 
 @pytest.fixture(scope="module")
@@ -209,16 +240,22 @@ def test_the_memory_pose_goes_first_and_the_heads_answer_where_it_finds_none(mem
     mapfile.save_map(deaf, tensors, checked.metadata)
     with_deaf, plain, full = (Localizer(p, device="cpu") for p in (deaf, without_memory(out, tmp_path), out))
     frames = read_ace_folder(scene, "test")
+    head_runs = []  # the heads' forward pass runs only where the memory found no pose
+    heads_of_full = full.head_coords
+    full.head_coords = lambda feats: head_runs.append(1) or heads_of_full(feats)
     memory_answers = 0
     for f in frames:
         a, b = with_deaf.localize(f.load_image(), f.K), plain.localize(f.load_image(), f.K)
         assert a.head == 0 and a.ok == b.ok and a.inliers == b.inliers
         if a.ok:
             assert np.allclose(a.pose, b.pose)
+        assert a.timings["head_ms"] > 0
         r = full.localize(f.load_image(), f.K)
-        memory_answers += r.head == 1
+        memory_answers += r.head == 1 and r.ok
         assert r.head == 0 or r.ok
+        assert (r.timings["head_ms"] == 0) == (r.head == 1 and r.ok)
     assert memory_answers >= 8
+    assert len(head_runs) == len(frames) - memory_answers
 
 
 def test_the_lab_strips_a_memory_into_a_valid_map_of_the_same_heads(memory_map, tmp_path):

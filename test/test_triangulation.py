@@ -6,7 +6,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from acesel_ros.core.triangulation import (MIN_VIEWS, Matches, frame_rays, match_rows, triangulate,
+from acesel_ros.core.triangulation import (MATCHES, MIN_VIEWS, Matches, frame_rays, match_rows, triangulate,
                                            triangulate_rows)
 
 K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
@@ -92,12 +92,13 @@ def test_rays_from_one_centre_are_never_triangulated():
 def test_triangulate_rows_labels_only_the_rows_asked_and_finds_matches_by_key():
     rng = np.random.default_rng(4)
     points = rng.uniform([-1, -1, 4], [1, 1, 6], (120, 3))
-    c2ws = orbit(9, step_deg=5.0, step_m=0.2)  # each point in 9 frames: all 8 matches are true
+    n_frames = MATCHES + 1  # each point in every frame: all of a row's matches are true
+    c2ws = orbit(n_frames, step_deg=3.0, step_m=0.15)
     pix, frame, pid = views(points, c2ws)
     keys = F.normalize(torch.randn(len(points), 32, generator=torch.Generator().manual_seed(0)), dim=1)[pid]
     ask = torch.from_numpy(np.arange(len(pid)) % 3 != 0)
     t = triangulate_rows(keys, torch.from_numpy(frame), torch.from_numpy(pix).float(), ask,
-                         np.stack([K] * 9), c2ws)
+                         np.stack([K] * n_frames), c2ws)
     assert not t.valid[~ask].any()
     assert float(t.valid[ask].float().mean()) > 0.95
     assert int(t.views[t.valid].min()) >= MIN_VIEWS

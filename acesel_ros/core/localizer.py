@@ -2,10 +2,11 @@
 
 The map is read through `mapcheck.check_map` (refused with one line if any field or tensor is
 out of bounds). The localizer resizes the image to the map's model height (K scaled), encodes
-it, lets every head of the map predict a scene coordinate per feature cell (and the map's scene
-memory, if it has one, look one up: core/scene_memory.py), and solves RANSAC PnP. A map with a
-memory takes the memory's pose where it is found (enough inliers); otherwise, and for a map
-without a memory, every head's pose is solved and the one with the most inliers is kept. The
+it, and solves RANSAC PnP from scene coordinates per feature cell. A map with a scene memory
+(core/scene_memory.py) looks them up there first and takes the memory's pose where it is found
+(enough inliers); otherwise, and for a map without a memory, every head of the map predicts
+them, every head's pose is solved and the one with the most inliers is kept (the heads' forward
+pass runs only then). The
 memory goes first because its coordinates are depth points or triangulated ones, while a head's
 smooth predictions gather more inliers around a less accurate pose (docs/experiments.md,
 "Choosing between the memory and the head").
@@ -64,25 +65,44 @@ class Localizer:
                               **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))
 
     @torch.no_grad()
+    def encode(self, grey: np.ndarray) -> torch.Tensor:
+        """A grey image at the model height -> its 1 x C x H x W feature map."""
+        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
+        feats = self.encoder(x)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize()
+        return feats
+
+    @torch.no_grad()
+    def head_coords(self, feats: torch.Tensor) -> list[np.ndarray]:
+        """Per head, the M x 3 coordinates it predicts for the feature map's cells."""
+        return [h.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64) for h in self.heads]
+
+    @torch.no_grad()
+    def memory_coords(self, feats: torch.Tensor) -> np.ndarray:
+        """The M x 3 coordinates of the scene memory's most similar rows (the map must have one)."""
+        return self.memory.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64)
+
+    @staticmethod
+    def pixels(feats: torch.Tensor) -> np.ndarray:
+        """The M x 2 pixel centres of the feature map's cells, in the order of the coordinates."""
+        hf, wf = feats.shape[-2:]
+        return feature_centres(hf, wf).reshape(-1, 2).numpy().astype(np.float64)
+
     def predict(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], dict]:
         """Encode + regress: (pixel centres M x 2, per head M x 3 coordinates, timings ms).
         A map with a scene memory gets one more list of coordinates after its heads': those of
         the memory's most similar rows."""
         t0 = time.perf_counter()
-        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
-        feats = self.encoder(x)
-        if self.device.type == "cuda":
-            torch.cuda.synchronize()
+        feats = self.encode(grey)
         t1 = time.perf_counter()
-        coords = [h.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64) for h in self.heads]
+        coords = self.head_coords(feats)
         t2 = time.perf_counter()
         timings = {"encoder_ms": 1e3 * (t1 - t0), "head_ms": 1e3 * (t2 - t1)}
         if self.memory is not None:
-            coords.append(self.memory.predict_map(feats).reshape(-1, 3).cpu().numpy().astype(np.float64))
+            coords.append(self.memory_coords(feats))
             timings["memory_ms"] = 1e3 * (time.perf_counter() - t2)
-        hf, wf = feats.shape[-2:]
-        pix = feature_centres(hf, wf).reshape(-1, 2).numpy().astype(np.float64)
-        return pix, coords, timings
+        return self.pixels(feats), coords, timings
 
     def localize(self, image: np.ndarray, K: np.ndarray) -> LocalizationResult:
         t0 = time.perf_counter()
@@ -91,17 +111,28 @@ class Localizer:
         if not valid_intrinsics(K):
             raise InputError(f"K: invalid intrinsics {np.asarray(K).ravel().tolist()}")
         grey, Ks = resize_to_height(to_grey(image), K, self.image_height)
-        pix, coords, timings = self.predict(grey)
         t1 = time.perf_counter()
+        feats = self.encode(grey)
+        pix = self.pixels(feats)
+        timings = {"encoder_ms": 1e3 * (time.perf_counter() - t1), "head_ms": 0.0, "ransac_ms": 0.0}
         best, best_j = None, -1
-        if self.memory is not None:  # the memory's coordinates are the last list
-            best, best_j = solve_pose(pix, coords[-1], Ks, self.solver), len(coords) - 1
-        if best is None or not best.ok:
-            for j, xyz in enumerate(coords[:len(self.heads)]):
+        if self.memory is not None:
+            t2 = time.perf_counter()
+            xyz = self.memory_coords(feats)
+            t3 = time.perf_counter()
+            best, best_j = solve_pose(pix, xyz, Ks, self.solver), len(self.heads)
+            timings["memory_ms"] = 1e3 * (t3 - t2)
+            timings["ransac_ms"] += 1e3 * (time.perf_counter() - t3)
+        if best is None or not best.ok:  # the heads run only where the memory found no pose
+            t2 = time.perf_counter()
+            coords = self.head_coords(feats)
+            t3 = time.perf_counter()
+            timings["head_ms"] = 1e3 * (t3 - t2)
+            for j, xyz in enumerate(coords):
                 res = solve_pose(pix, xyz, Ks, self.solver)
                 if best is None or res.inliers > best.inliers:
                     best, best_j = res, j
-        timings["ransac_ms"] = 1e3 * (time.perf_counter() - t1)
+            timings["ransac_ms"] += 1e3 * (time.perf_counter() - t3)
         total = 1e3 * (time.perf_counter() - t0)
         return LocalizationResult(bool(best.ok), best.pose if best.ok else None, int(best.inliers),
                                   best.covariance if best.ok else None, total, timings, best_j)

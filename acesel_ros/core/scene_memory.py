@@ -118,14 +118,20 @@ def memory_specs(rows: int, dims: int, channels: int) -> dict[str, tuple[tuple[i
             PREFIX + "coords": ((rows, 3), torch.float32)}
 
 
-def build_memory(feats: torch.Tensor, coords: torch.Tensor, dims: int, rng: np.random.Generator,
-                 white: Whitening | None = None) -> SceneMemory:
-    """A memory of the N x C feature rows `feats` with their N x 3 `coords`, keyed on `dims`
-    whitened dimensions (fitted on these rows unless a whitening of at least `dims` is given)."""
+def memory_keys(feats: torch.Tensor, dims: int, rng: np.random.Generator,
+                white: Whitening | None = None) -> tuple[Whitening, torch.Tensor]:
+    """The whitening onto `dims` dimensions (fitted on the N x C rows `feats` unless a whitening
+    of at least `dims` is given) and the rows' N x d int8 keys under it, as a memory stores them."""
     if white is None or white.dims < dims:
         white = fit_whitening(feats, dims, rng)
     white = Whitening(white.mean, white.proj[:dims].contiguous())
     keys = F.normalize(white.apply(feats), dim=1)
-    return SceneMemory(white.mean.cpu(), white.proj.cpu(),
-                       (keys * KEY_SCALE).round().clamp(-127, 127).to(torch.int8).cpu(),
-                       coords.detach().float().cpu().contiguous())
+    return white, (keys * KEY_SCALE).round().clamp(-127, 127).to(torch.int8).cpu()
+
+
+def build_memory(feats: torch.Tensor, coords: torch.Tensor, dims: int, rng: np.random.Generator,
+                 white: Whitening | None = None) -> SceneMemory:
+    """A memory of the N x C feature rows `feats` with their N x 3 `coords`, keyed on `dims`
+    whitened dimensions (`memory_keys`)."""
+    white, keys = memory_keys(feats, dims, rng, white)
+    return SceneMemory(white.mean.cpu(), white.proj.cpu(), keys, coords.detach().float().cpu().contiguous())

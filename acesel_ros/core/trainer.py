@@ -28,7 +28,7 @@ from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-from .scene_memory import KEY_SCALE, SceneMemory, build_memory
+from .scene_memory import KEY_SCALE, SceneMemory, memory_keys
 from .triangulation import triangulate_rows
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
@@ -201,7 +201,7 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
 
 PROBE_ITERATIONS = 8  # timed iterations of the head-speed probe (the budgeted fill's epoch rule)
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
-MEMORY_RESERVE_S = 6.0  # and for building the scene memory, where there is one
+MEMORY_RESERVE_S = 10.0  # and for building the scene memory, where there is one
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
@@ -280,31 +280,67 @@ class BuiltMemory:
     head_rows: int  # rows labelled with their head's prediction
 
 
-@torch.no_grad()
-def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
-                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
-    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
-    its depth point where it has one (and depth is used); else its point triangulated from the
-    other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
-    holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
+@dataclass
+class MemoryDraft:
+    """The scene memory before the heads exist: its buffer rows, keys and the labels that need
+    no head (depth points, triangulated points)."""
+    rows: torch.Tensor  # N buffer row indices (sorted)
+    white: Whitening  # the keys' whitening
+    keys: torch.Tensor  # N x d int8
+    coords: torch.Tensor  # N x 3 (zeros where neither depth nor triangulation labels the row)
+    known: torch.Tensor  # N bool: labelled by depth
+    triangulated: torch.Tensor  # N bool: labelled by triangulation
+
+    def pseudo_depth(self, buf: Buffer) -> Buffer:
+        """`buf` with the triangulated rows' points as their ground truth (for the 3-D loss)."""
+        gt, gt_valid = buf.gt.clone(), buf.gt_valid.clone()
+        rows = self.rows[self.triangulated]
+        gt[rows] = self.coords[self.triangulated].to(gt.dtype)
+        gt_valid[rows] = True
+        return Buffer(buf.feats, buf.pix, buf.frame, gt, gt_valid)
+
+
+def draft_memory(buf: Buffer, frames: list[PreparedFrame], cfg: MappingConfig,
+                 rng: np.random.Generator) -> MemoryDraft:
+    """`memory_rows` buffer rows drawn at random, keyed, and labelled with their depth point where
+    they have one (and depth is used), else with their point triangulated from the other drawn
+    rows they match in other mapping frames (`core/triangulation.py`) where that holds."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
-    feats = buf.feats[rows]
     known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
-    memory = build_memory(feats, torch.zeros(len(rows), 3), cfg.memory_dims, rng)
-    coords = memory.coords
+    white, keys = memory_keys(buf.feats[rows], cfg.memory_dims, rng)
+    coords = torch.zeros(len(rows), 3)
     coords[known] = buf.gt[rows][known].float()
-    tri = triangulate_rows(memory.keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
+    tri = triangulate_rows(keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
                            np.stack([f.K for f in frames]), np.stack([f.c2w for f in frames]))
     coords[tri.valid] = tri.points[tri.valid]
-    rest = ~known & ~tri.valid
-    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
+    return MemoryDraft(rows, white, keys, coords, known, tri.valid & ~known)
+
+
+@torch.no_grad()
+def finish_memory(draft: MemoryDraft, buf: Buffer, heads: list[RegressionHead], labels: np.ndarray,
+                  cfg: MappingConfig) -> BuiltMemory:
+    """The memory of a draft: the rows it left unlabelled take the prediction of the head of their
+    frame's region (`labels`: frame -> head)."""
+    feats, coords = buf.feats[draft.rows], draft.coords.clone()
+    rest = ~draft.known & ~draft.triangulated
+    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[draft.rows]]
     for j, head in enumerate(heads):  # only the rows left unlabelled ask a head
         mine = torch.nonzero((head_of == j) & rest).reshape(-1)
         dev = next(head.parameters()).device
         for s in range(0, len(mine), 65536):
             part = mine[s:s + 65536]
             coords[part] = head(feats[part].to(dev).float()).cpu()
-    return BuiltMemory(memory, int(known.sum()), int(tri.valid.sum()), int(rest.sum()))
+    memory = SceneMemory(draft.white.mean.cpu(), draft.white.proj.cpu(), draft.keys, coords.contiguous())
+    return BuiltMemory(memory, int(draft.known.sum()), int(draft.triangulated.sum()), int(rest.sum()))
+
+
+def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
+                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
+    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
+    its depth point where it has one (and depth is used); else its point triangulated from the
+    other memory rows it matches in other mapping frames where that holds; else the prediction
+    of the head of its frame's region (`draft_memory`, then `finish_memory`)."""
+    return finish_memory(draft_memory(buf, frames, cfg, rng), buf, heads, labels, cfg)
 
 
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
@@ -353,11 +389,16 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         cluster_centres, labels = kmeans(positions, k, rng)
     else:
         cluster_centres, labels = positions.mean(0, keepdims=True), np.zeros(len(prepared), int)
+    draft, train_buf, draft_s = None, buf, 0.0
+    if config.memory_rows > 0 and config.pseudo_depth and not has_depth:  # triangulated points train the heads
+        draft = draft_memory(buf, prepared, config, rng)
+        train_buf = draft.pseudo_depth(buf)
+        draft_s = time.time() - t_head
     tensors, heads_meta, curves, heads = {}, [], [], []
     for j in range(k):
         frame_ids = np.nonzero(labels == j)[0]
         keep = torch.from_numpy(np.isin(buf.frame.numpy(), frame_ids))
-        sub = buf.subset(keep)
+        sub = train_buf.subset(keep)
         if len(sub) == 0:
             raise InputError(f"head {j}: no training features (all images featureless for "
                              f"sampling strategy {config.sampling.strategy}?)")
@@ -376,7 +417,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     t_mem = time.time()
     memory, memory_labels = None, None
     if config.memory_rows > 0:
-        built = scene_memory(buf, heads, labels, prepared, config, rng)
+        built = finish_memory(draft or draft_memory(buf, prepared, config, rng), buf, heads, labels, config)
         memory = built.memory
         tensors.update(memory.tensors())
         memory_labels = {"depth": built.depth_rows, "triangulated": built.triangulated_rows,
@@ -388,8 +429,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         "memory_labels": memory_labels,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
-                                        "heads": round(t_mem - t_head, 1),
-                                        "memory": round(time.time() - t_mem, 1),
+                                        "heads": round(t_mem - t_head - draft_s, 1),
+                                        "memory": round(time.time() - t_mem + draft_s, 1),
                                         "total": round(time.time() - t0, 1)}}
     meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,

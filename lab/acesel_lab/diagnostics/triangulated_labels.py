@@ -1,16 +1,16 @@
 """How good are scene-memory labels triangulated from the mapping poses, against the head's?
 
     python -m acesel_lab.diagnostics.triangulated_labels --scene SCENE [--map MAP] \
-        [--rows 50000 --dims 32 --k 8 --max-px 4,8 --min-angle 2 --min-views 3]
+        [--rows 50000 --dims 32 --k 16 --max-px 4,8 --min-angle 5 --min-views 3 --draw 0]
 
 Draws the memory's rows from the scene's cached buffer (`head_recipes`, --base's buffer
-settings, seed 0), matches them among themselves across frames on their memory keys and
+settings; the draw's seed --draw), matches them among themselves across frames on their memory keys and
 triangulates them (`core/triangulation.py`). Where the scene has depth, prints each setting's
 share of labelled rows and their error against the depth point; with --map (a single-head
 map), also the map's head's error on the same rows. With --map and --score, writes the map with
 a memory labelled by triangulation where it holds and by the head elsewhere, beside MAP as
 MAP_STEM_tri.acesel, and scores it against a memory of the triangulated rows alone and one
-labelled by the head alone.
+labelled by the head alone (all three with the same keys).
 """
 from __future__ import annotations
 
@@ -28,8 +28,8 @@ from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.maplayout import build_head
-from acesel_ros.core.scene_memory import build_memory
-from acesel_ros.core.triangulation import frame_rays, match_rows, triangulate
+from acesel_ros.core.scene_memory import SceneMemory, build_memory
+from acesel_ros.core.triangulation import MATCHES, MIN_ANGLE_DEG, MIN_VIEWS, frame_rays, match_rows, triangulate
 
 from .head_recipes import scene_buffer
 from .minutes_curve import score
@@ -52,10 +52,11 @@ def _main(argv) -> int:
     p.add_argument("--metric", action="store_true")
     p.add_argument("--rows", type=int, default=50_000)
     p.add_argument("--dims", type=int, default=32)
-    p.add_argument("--k", type=int, default=8)
+    p.add_argument("--k", type=int, default=MATCHES)
     p.add_argument("--max-px", default="4,8")
-    p.add_argument("--min-angle", type=float, default=2.0)
-    p.add_argument("--min-views", type=int, default=3)
+    p.add_argument("--min-angle", type=float, default=MIN_ANGLE_DEG)
+    p.add_argument("--min-views", type=int, default=MIN_VIEWS)
+    p.add_argument("--draw", type=int, default=0, help="seed of the memory's draw of rows")
     p.add_argument("--cache", default="runs/head_cache")
     p.add_argument("--base", default="cpu_wide")
     args = p.parse_args(argv)
@@ -64,7 +65,7 @@ def _main(argv) -> int:
     cfg = preset(args.base, memory_rows=args.rows, memory_dims=args.dims)
     encoder, _ = load_encoder(None, torch.device("cpu"))
     buf, frames, _ = scene_buffer(scene, Path(args.cache), cfg, encoder, torch.device("cpu"))
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(args.draw)
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(args.rows, len(buf)), replace=False)))
     feats, frame, pix = buf.feats[rows], buf.frame[rows], buf.pix[rows]
     gt, has_gt = buf.gt[rows].float(), buf.gt_valid[rows]
@@ -99,16 +100,17 @@ def _main(argv) -> int:
         best = tri if best is None else best
     if args.map and args.score:
         coords = torch.where(best.valid[:, None], best.points, head_pred)
-        mem = build_memory(feats, coords, args.dims, np.random.default_rng(0))
+        keyed = mem
+        mem = SceneMemory(keyed.mean, keyed.proj, keyed.keys, coords.float().contiguous())
         out = Path(args.map).with_name(Path(args.map).stem + "_tri.acesel")
         meta = {**checked.metadata, "memory_rows": mem.rows, "memory_dims": mem.dims}
         tensors = {k: v for k, v in checked.tensors.items() if not k.startswith("memory.")}
         mapfile.save_map(out, {**tensors, **mem.tensors()}, meta)
-        ref = build_memory(feats, head_pred, args.dims, np.random.default_rng(0))
+        ref = SceneMemory(keyed.mean, keyed.proj, keyed.keys, head_pred.float().contiguous())
         out_h = Path(args.map).with_name(Path(args.map).stem + "_headmem.acesel")
         mapfile.save_map(out_h, {**tensors, **ref.tensors()}, meta)
         keep = best.valid
-        only = build_memory(feats[keep], best.points[keep], args.dims, np.random.default_rng(0))
+        only = SceneMemory(keyed.mean, keyed.proj, keyed.keys[keep], best.points[keep].float().contiguous())
         out_t = Path(args.map).with_name(Path(args.map).stem + "_trionly.acesel")
         mapfile.save_map(out_t, {**tensors, **only.tensors()},
                          {**meta, "memory_rows": only.rows, "memory_dims": only.dims})
