@@ -16,7 +16,7 @@ from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.scene_memory import KEY_SCALE, SceneMemory, build_memory
-from acesel_ros.core.trainer import draft_memory, scene_memory, train_map
+from acesel_ros.core.trainer import scene_memory, train_map
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_lab.scenes.synthetic import generate_scene
 from tiny_config import tiny_preset
@@ -130,42 +130,11 @@ def test_memory_rows_without_depth_are_triangulated_from_the_mapping_poses():
     assert float(tri.median()) < 1e-3 and float((tri < 0.02).float().mean()) > 0.95
 
 
-def test_pseudo_depth_gives_the_triangulated_rows_their_points_as_ground_truth():
-    """Drafted before the heads train, the memory's triangulated rows become 3-D targets: those
-    buffer rows, and only those, take their triangulated point as ground truth."""
-    from test_triangulation import K, orbit, views
-
-    points = np.random.default_rng(5).uniform([-1, -1, 4], [1, 1, 6], (300, 3))
-    c2ws = orbit(9, step_deg=5.0, step_m=0.2)
-    pix, frame, pid = views(points, c2ws)
-    n = len(pid)
-    depth = torch.arange(n) % 5 == 0  # a fifth of the rows carry a depth point already
-    truth = torch.from_numpy(points[pid]).float()
-    buf = Buffer(feats=encoder_like(len(points), seed=7)[pid], pix=torch.from_numpy(pix).float(),
-                 frame=torch.from_numpy(frame), gt=torch.where(depth[:, None], truth, torch.zeros(n, 3)),
-                 gt_valid=depth)
-    frames = [PreparedFrame(f"f{i}", np.zeros((480, 640), np.uint8), K, T, None) for i, T in enumerate(c2ws)]
-    draft = draft_memory(buf, frames, preset("cpu", memory_rows=1500, memory_dims=32, pseudo_depth=True),
-                         np.random.default_rng(0))
-    assert int(draft.known.sum()) > 200 and int(draft.triangulated.sum()) > 1000
-    assert not bool((draft.known & draft.triangulated).any())
-    taught = draft.pseudo_depth(buf)
-    added = taught.gt_valid & ~buf.gt_valid
-    assert int(added.sum()) == int(draft.triangulated.sum())
-    assert torch.equal(torch.nonzero(added).reshape(-1), draft.rows[draft.triangulated])
-    assert torch.equal(taught.gt[buf.gt_valid], buf.gt[buf.gt_valid])  # depth points untouched
-    err = (taught.gt[added] - truth[added]).norm(dim=1)
-    assert float(err.median()) < 1e-3 and float((err < 0.02).float().mean()) > 0.95
-    assert not bool(buf.gt_valid[added].any())  # the buffer itself is not changed
-
-
 def test_memory_settings_are_checked():
     with pytest.raises(ConfigError, match="memory_rows"):
         preset("cpu", memory_rows=-1)
     with pytest.raises(ConfigError, match="memory_dims"):
         preset("cpu", memory_dims=0)
-    with pytest.raises(ConfigError, match="pseudo_depth"):
-        preset("cpu", pseudo_depth=True)
 
 
 @pytest.fixture(scope="module")

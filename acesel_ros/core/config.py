@@ -88,10 +88,6 @@ class MappingConfig:
     # coordinates, searched at localization as one more head (0 = none); keys of memory_dims
     memory_rows: int = 0
     memory_dims: int = 64
-    # where the input has no depth, the memory's rows are drawn and triangulated before the
-    # heads train, and the heads take the triangulated points as 3-D targets, as they would
-    # take depth points (needs memory_rows)
-    pseudo_depth: bool = False
     seed: int = 0
     device: str = "auto"
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
@@ -155,8 +151,6 @@ def preset(name: str, **overrides) -> MappingConfig:
         raise ConfigError("memory_rows", f"must be at least 0 (0 = no memory), got {cfg.memory_rows}")
     if not 1 <= cfg.memory_dims <= 512:
         raise ConfigError("memory_dims", f"must lie in [1, 512], got {cfg.memory_dims}")
-    if cfg.pseudo_depth and cfg.memory_rows == 0:
-        raise ConfigError("pseudo_depth", "needs a scene memory (memory_rows above 0): its triangulated rows are the targets")
     if cfg.heads < 1:
         raise ConfigError("heads", f"must be at least 1, got {cfg.heads}")
     return cfg

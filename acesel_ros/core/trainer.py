@@ -282,22 +282,14 @@ class BuiltMemory:
 
 @dataclass
 class MemoryDraft:
-    """The scene memory before the heads exist: its buffer rows, keys and the labels that need
-    no head (depth points, triangulated points)."""
+    """The part of a scene memory that needs no head: its buffer rows, their keys and the labels
+    that depth points and triangulation give."""
     rows: torch.Tensor  # N buffer row indices (sorted)
     white: Whitening  # the keys' whitening
     keys: torch.Tensor  # N x d int8
     coords: torch.Tensor  # N x 3 (zeros where neither depth nor triangulation labels the row)
     known: torch.Tensor  # N bool: labelled by depth
     triangulated: torch.Tensor  # N bool: labelled by triangulation
-
-    def pseudo_depth(self, buf: Buffer) -> Buffer:
-        """`buf` with the triangulated rows' points as their ground truth (for the 3-D loss)."""
-        gt, gt_valid = buf.gt.clone(), buf.gt_valid.clone()
-        rows = self.rows[self.triangulated]
-        gt[rows] = self.coords[self.triangulated].to(gt.dtype)
-        gt_valid[rows] = True
-        return Buffer(buf.feats, buf.pix, buf.frame, gt, gt_valid)
 
 
 def draft_memory(buf: Buffer, frames: list[PreparedFrame], cfg: MappingConfig,
@@ -389,16 +381,11 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         cluster_centres, labels = kmeans(positions, k, rng)
     else:
         cluster_centres, labels = positions.mean(0, keepdims=True), np.zeros(len(prepared), int)
-    draft, train_buf, draft_s = None, buf, 0.0
-    if config.memory_rows > 0 and config.pseudo_depth and not has_depth:  # triangulated points train the heads
-        draft = draft_memory(buf, prepared, config, rng)
-        train_buf = draft.pseudo_depth(buf)
-        draft_s = time.time() - t_head
     tensors, heads_meta, curves, heads = {}, [], [], []
     for j in range(k):
         frame_ids = np.nonzero(labels == j)[0]
         keep = torch.from_numpy(np.isin(buf.frame.numpy(), frame_ids))
-        sub = train_buf.subset(keep)
+        sub = buf.subset(keep)
         if len(sub) == 0:
             raise InputError(f"head {j}: no training features (all images featureless for "
                              f"sampling strategy {config.sampling.strategy}?)")
@@ -417,7 +404,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     t_mem = time.time()
     memory, memory_labels = None, None
     if config.memory_rows > 0:
-        built = finish_memory(draft or draft_memory(buf, prepared, config, rng), buf, heads, labels, config)
+        built = scene_memory(buf, heads, labels, prepared, config, rng)
         memory = built.memory
         tensors.update(memory.tensors())
         memory_labels = {"depth": built.depth_rows, "triangulated": built.triangulated_rows,
@@ -429,8 +416,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         "memory_labels": memory_labels,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
-                                        "heads": round(t_mem - t_head - draft_s, 1),
-                                        "memory": round(time.time() - t_mem + draft_s, 1),
+                                        "heads": round(t_mem - t_head, 1),
+                                        "memory": round(time.time() - t_mem, 1),
                                         "total": round(time.time() - t0, 1)}}
     meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,
