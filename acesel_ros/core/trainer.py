@@ -201,7 +201,8 @@ def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> Regress
 
 PROBE_ITERATIONS = 8  # timed iterations of the head-speed probe (the budgeted fill's epoch rule)
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
-MEMORY_RESERVE_S = 10.0  # and for building the scene memory, where there is one
+MEMORY_RESERVE_S = 6.0  # and for building the scene memory, where there is one
+TRIANGULATION_RESERVE_S = 4.0  # and more for it where the input has no depth (its rows are triangulated)
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
@@ -367,7 +368,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
     t_buf = time.time()
     reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
-               + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0))
+               + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0)
+               + (TRIANGULATION_RESERVE_S if config.memory_rows > 0 and not has_depth else 0.0))
     deadline = t0 + 60.0 * config.minutes - reserve if config.minutes > 0 else None
     stop, desc = None, "buffer"
     if deadline is not None:
