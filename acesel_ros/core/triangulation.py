@@ -25,7 +25,7 @@ from .scene_memory import BLOCK
 
 MATCHES = 16  # most similar rows from other frames asked about each row
 MAX_PX = float(STRIDE)  # a ray agrees with a point seen within this many pixels of it
-MIN_ANGLE_DEG = 5.0  # the two rays of a hypothesis meet at least at this angle
+MIN_ANGLE_DEG = 2.0  # the two rays of a hypothesis meet at least at this angle
 MIN_VIEWS = 3  # rays that agree on a point, the row's own included
 ROWS_PER_PART = 4096  # rows triangulated at once (memory: rows x MATCHES^2 hypotheses' checks)
 
