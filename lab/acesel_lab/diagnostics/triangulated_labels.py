@@ -1,7 +1,7 @@
 """How good are scene-memory labels triangulated from the mapping poses, against the head's?
 
     python -m acesel_lab.diagnostics.triangulated_labels --scene SCENE [--map MAP] \
-        [--rows 50000 --dims 32 --k 16 --max-px 4,8 --min-angle 5 --min-views 3 --draw 0]
+        [--rows 50000 --dims 32 --k 16 --max-px 4,8 --min-angle 2 --min-views 3 --draw 0]
 
 Draws the memory's rows from the scene's cached buffer (`head_recipes`, --base's buffer
 settings; the draw's seed --draw), matches them among themselves across frames on their memory keys and
