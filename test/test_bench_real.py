@@ -41,6 +41,10 @@ def test_real_scene_is_the_holdout_split_and_is_reused(tmp_path):
     stamp = (scene / "scene.json").stat().st_mtime_ns
     assert ensure_real_scene(tmp_path, "fern", REAL) == scene
     assert (scene / "scene.json").stat().st_mtime_ns == stamp  # reused, not exported again
+    fold0 = ensure_real_scene(tmp_path, "fern", REAL, offset=0)  # a cross-validation fold
+    assert fold0 != scene and fold0.name == "fern_every5_at0"
+    assert [f.name for f in read_ace_folder(fold0, "test")] == ["image000", "image005", "image010", "image015"]
+    assert json.loads((fold0 / "scene.json").read_text())["holdout_offset"] == 0
 
 
 @needs_real

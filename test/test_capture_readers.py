@@ -410,6 +410,22 @@ def test_export_holdout_split_rule(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "out", "out3"]
 
 
+def test_holdout_offsets_are_folds_that_hold_out_each_frame_once(tmp_path):
+    from acesel_ros.data.holdout import holdout_split
+    names = [f"f{i:02d}" for i in range(11)]
+    _ace_input(tmp_path / "in", names)
+    frames = read_frames(tmp_path / "in")
+    tests = [[f.name for f in holdout_split(frames, 5, k)[1]] for k in range(5)]
+    assert tests[0] == ["f00", "f05", "f10"] and tests[4] == ["f04", "f09"]
+    assert sorted(n for t in tests for n in t) == names  # each frame in exactly one fold's test
+    assert [f.name for f in holdout_split(frames, 5)[1]] == tests[2]  # default: every // 2
+    train1 = [f.name for f in holdout_split(frames, 5, 1)[0]]
+    assert train1 == [n for n in names if n not in tests[1]]
+    for bad in (-1, 5):
+        with pytest.raises(InputError, match=f"offset: .* in 0..4, got {bad}"):
+            holdout_split(frames, 5, bad)
+
+
 def test_export_capture_writes_undistorted_images_and_opencv_poses(tmp_path):
     rng = np.random.default_rng(10)
     poses = [rand_pose(rng) for _ in range(4)]

@@ -281,23 +281,13 @@ class BuiltMemory:
     head_rows: int  # rows labelled with their head's prediction
 
 
-@dataclass
-class MemoryDraft:
-    """The part of a scene memory that needs no head: its buffer rows, their keys and the labels
-    that depth points and triangulation give."""
-    rows: torch.Tensor  # N buffer row indices (sorted)
-    white: Whitening  # the keys' whitening
-    keys: torch.Tensor  # N x d int8
-    coords: torch.Tensor  # N x 3 (zeros where neither depth nor triangulation labels the row)
-    known: torch.Tensor  # N bool: labelled by depth
-    triangulated: torch.Tensor  # N bool: labelled by triangulation
-
-
-def draft_memory(buf: Buffer, frames: list[PreparedFrame], cfg: MappingConfig,
-                 rng: np.random.Generator) -> MemoryDraft:
-    """`memory_rows` buffer rows drawn at random, keyed, and labelled with their depth point where
-    they have one (and depth is used), else with their point triangulated from the other drawn
-    rows they match in other mapping frames (`core/triangulation.py`) where that holds."""
+@torch.no_grad()
+def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
+                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
+    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
+    its depth point where it has one (and depth is used); else its point triangulated from the
+    other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
+    holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
     known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
     white, keys = memory_keys(buf.feats[rows], cfg.memory_dims, rng)
@@ -305,35 +295,18 @@ def draft_memory(buf: Buffer, frames: list[PreparedFrame], cfg: MappingConfig,
     coords[known] = buf.gt[rows][known].float()
     tri = triangulate_rows(keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
                            np.stack([f.K for f in frames]), np.stack([f.c2w for f in frames]))
-    coords[tri.valid] = tri.points[tri.valid]
-    return MemoryDraft(rows, white, keys, coords, known, tri.valid & ~known)
-
-
-@torch.no_grad()
-def finish_memory(draft: MemoryDraft, buf: Buffer, heads: list[RegressionHead], labels: np.ndarray,
-                  cfg: MappingConfig) -> BuiltMemory:
-    """The memory of a draft: the rows it left unlabelled take the prediction of the head of their
-    frame's region (`labels`: frame -> head)."""
-    feats, coords = buf.feats[draft.rows], draft.coords.clone()
-    rest = ~draft.known & ~draft.triangulated
-    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[draft.rows]]
+    coords[tri.valid] = tri.points[tri.valid]  # only rows asked (~known) are ever valid
+    rest = ~known & ~tri.valid
+    feats = buf.feats[rows]
+    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
     for j, head in enumerate(heads):  # only the rows left unlabelled ask a head
         mine = torch.nonzero((head_of == j) & rest).reshape(-1)
         dev = next(head.parameters()).device
         for s in range(0, len(mine), 65536):
             part = mine[s:s + 65536]
             coords[part] = head(feats[part].to(dev).float()).cpu()
-    memory = SceneMemory(draft.white.mean.cpu(), draft.white.proj.cpu(), draft.keys, coords.contiguous())
-    return BuiltMemory(memory, int(draft.known.sum()), int(draft.triangulated.sum()), int(rest.sum()))
-
-
-def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
-                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
-    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
-    its depth point where it has one (and depth is used); else its point triangulated from the
-    other memory rows it matches in other mapping frames where that holds; else the prediction
-    of the head of its frame's region (`draft_memory`, then `finish_memory`)."""
-    return finish_memory(draft_memory(buf, frames, cfg, rng), buf, heads, labels, cfg)
+    memory = SceneMemory(white.mean.cpu(), white.proj.cpu(), keys, coords.contiguous())
+    return BuiltMemory(memory, int(known.sum()), int(tri.valid.sum()), int(rest.sum()))
 
 
 def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:

@@ -60,17 +60,21 @@ def missing_reason(name: str, root: Path) -> str | None:
     return None
 
 
-def real_scene_dir(out_root: Path, name: str) -> Path:
-    return out_root / f"{name}_every{REAL_CAPTURES[name].holdout_every}"
+def real_scene_dir(out_root: Path, name: str, offset: int | None = None) -> Path:
+    every = REAL_CAPTURES[name].holdout_every
+    return out_root / (f"{name}_every{every}" if offset is None else f"{name}_every{every}_at{offset}")
 
 
-def ensure_real_scene(out_root: Path, name: str, root: Path) -> Path:
+def ensure_real_scene(out_root: Path, name: str, root: Path, offset: int | None = None) -> Path:
     """The ACE SCENE (train/, test/) of the real capture `name`, exported once and reused while
-    its scene.json names the same source folder and split."""
+    its scene.json names the same source folder and split. `offset`: which index mod
+    `holdout_every` is held out (default the product's, every // 2); the offsets 0..N-1 are the
+    folds of a cross-validation, for captures whose one split holds too few queries to judge."""
     cap = REAL_CAPTURES[name]
     source = (root / cap.folder).resolve()
-    path = real_scene_dir(out_root, name)
-    meta = {"real_capture": name, "source": str(source), "holdout_every": cap.holdout_every}
+    path = real_scene_dir(out_root, name, offset)
+    meta = {"real_capture": name, "source": str(source), "holdout_every": cap.holdout_every,
+            "holdout_offset": cap.holdout_every // 2 if offset is None else offset}
     info = path / "scene.json"
     if info.is_file():
         saved = json.loads(info.read_text())
@@ -79,7 +83,7 @@ def ensure_real_scene(out_root: Path, name: str, root: Path) -> Path:
     if not source.is_dir():
         raise InputError(f"{source}: real capture {name!r} not found")
     frames = read_frames(source, ReadOptions(split="train"))
-    train, test = holdout_split(frames, cap.holdout_every)
+    train, test = holdout_split(frames, cap.holdout_every, offset)
     with atomic_dir(path, replace=True) as tmp:
         write_ace_folder(train, tmp / "train")
         write_ace_folder(test, tmp / "test")
@@ -87,3 +91,25 @@ def ensure_real_scene(out_root: Path, name: str, root: Path) -> Path:
             {**meta, "n_train": len(train), "n_test": len(test),
              "description": cap.description}, indent=1) + "\n")
     return path
+
+
+def _main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description="Export a real capture's cross-validation folds as ACE "
+                                            "SCENEs (one per held-out offset) and print their folders.")
+    p.add_argument("name", choices=sorted(REAL_CAPTURES))
+    p.add_argument("--out", required=True, help="where the SCENE folders go")
+    p.add_argument("--real-root", default=None, help=f"the captures (default ${ROOT_ENV} or ../shared/real)")
+    args = p.parse_args(argv)
+    root = real_root(args.real_root)
+    reason = missing_reason(args.name, root)
+    if reason:
+        raise SystemExit(reason)
+    for k in range(REAL_CAPTURES[args.name].holdout_every):
+        print(ensure_real_scene(Path(args.out), args.name, root, offset=k))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
