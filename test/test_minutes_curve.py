@@ -81,3 +81,24 @@ def test_a_method_names_its_preset_settings_and_mapping_seed():
     assert parse_method("ace=cpu_wide") == ("ace", "cpu_wide", {})
     with pytest.raises(Exception, match="heads"):
         parse_method("x=budget,heads=2")  # a flag of its own in acesel-map, not a --set field
+
+
+def test_score_localizes_with_the_given_encoder(monkeypatch):
+    seen = {}
+
+    class FakeLocalizer:
+        device = "cpu"
+
+        def __init__(self, map_path, encoder_path=None, device="auto"):
+            seen["encoder"] = encoder_path
+
+        def localize(self, image, K):
+            return SimpleNamespace(ok=True, pose=np.eye(4), inliers=100, time_ms=1.0, timings={})
+
+    train = [_frame(-1.0), _frame(1.0)]
+    monkeypatch.setattr(mc, "Localizer", FakeLocalizer)
+    monkeypatch.setattr(mc, "read_ace_folder", lambda scene, split, **k: train if split == "train" else train[:1])
+    mc.score(None, False, None, encoder="runs/enc_x.safetensors")
+    assert seen["encoder"] == "runs/enc_x.safetensors"
+    mc.score(None, False, None)
+    assert seen["encoder"] is None

@@ -9,9 +9,10 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
   (docs/method.md, "Head training under a time budget"), and the map keeps a scene memory of
   50 000 buffer rows (docs/method.md, "Scene memory"). It mapped an 80-frame room in 24 % of
   `cpu_wide`'s time and beat it on the three generated scenes (with depth); on the real
-  RGB-only fox capture it is ahead within 1 % of the camera spread and level within 2 %, on
-  fern one map of three one query of 4 behind within 2 % (docs/benchmarks.md, "Side by side",
-  "More matches for the triangulation"); its queries take about 30-190 ms longer.
+  RGB-only fox capture it is ahead within 1 % of the camera spread and level within 2 %; on
+  the forward-facing fern it is behind (17 % against 67 % within 2 % over three folds;
+  docs/benchmarks.md, "Side by side", "fern over five folds"); its queries take about 30-190 ms
+  longer.
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.

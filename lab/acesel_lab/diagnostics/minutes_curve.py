@@ -5,7 +5,7 @@
         --method ace=cpu --method ace=cpu_long --method ace=cpu_wide \
         --method budget=fast,minutes=3 --method budget=fast,minutes=5 \
         --scene room_plain:0 --scene lighting_occluders:0 --scene facade:0 \
-        [--folder fern=runs/real/fern] [--train 80 --test 50]
+        [--folder fern=runs/real/fern] [--train 80 --test 50] [--encoder WEIGHTS]
 
 A method is CURVE=PRESET[,FIELD=VALUE...]: runs with the same CURVE name are the points of
 one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
@@ -52,13 +52,15 @@ def parse_method(spec: str) -> tuple[str, str, dict]:
     return curve, name, over
 
 
-def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto") -> dict:
+def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto",
+            encoder: str | None = None) -> dict:
     curve, pname, over = method
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
     cfg = preset(pname, **over, device=device)
     t0 = time.time()
-    s = train_map(train, map_path, cfg, progress=True, plots_dir=map_path.parent / f"{map_path.stem}_plots")
+    s = train_map(train, map_path, cfg, progress=True, encoder_path=encoder,
+                  plots_dir=map_path.parent / f"{map_path.stem}_plots")
     map_s = time.time() - t0
     return {"scene": scene.name, "curve": curve, "preset": pname,
             "settings": ",".join(f"{k}={v}" for k, v in over.items()), "metric": metric,
@@ -67,7 +69,8 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
             "head_s": s["time_s"]["heads"], "buffer": s["buffer"],
             "iterations": max(h["iterations"] for h in s["heads"]),
             "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
-            "map_mb": round(s["map_bytes"] / 1e6, 2), **score(scene, metric, map_path, device)}
+            "map_mb": round(s["map_bytes"] / 1e6, 2), **({"encoder": encoder} if encoder else {}),
+            **score(scene, metric, map_path, device, encoder=encoder)}
 
 
 def score(scene: Path, metric: bool, map_path: Path, device: str = "auto", transform=None,
@@ -149,6 +152,9 @@ def _main(argv) -> int:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--scenes-dir", default=None, help="where generated scenes live (default: OUT/scenes)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--encoder", default=None, metavar="WEIGHTS",
+                   help="encoder weights for every method (default: the shipped encoder); its "
+                        "file name joins each run's key")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--rescore", action="store_true",
                    help="score finished runs again from their saved maps (timings kept)")
@@ -166,18 +172,20 @@ def _main(argv) -> int:
     plan = [(sc, metric, m) for sc, metric in scenes for m in methods]
     for i, (sc, metric, m) in enumerate(plan, 1):
         key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
+        if args.encoder:
+            key += f"__enc-{Path(args.encoder).stem}"
         cache = out / "runs" / f"{key}.json"
         if cache.is_file():
             row = json.loads(cache.read_text())
             if args.rescore:
-                row.update(score(sc, metric, out / "maps" / f"{key}.acesel", args.device))
+                row.update(score(sc, metric, out / "maps" / f"{key}.acesel", args.device, encoder=args.encoder))
                 write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
             rows.append(row)
             print(f"[{i}/{len(plan)}] {key}: {'rescored' if args.rescore else 'reused'}", flush=True)
             continue
         if args.report_only:
             continue
-        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel", args.device)
+        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel", args.device, args.encoder)
         write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
         rows.append(row)
         print(f"[{i}/{len(plan)}] " + " ".join(f"{k}={row[k]}" for k in COLUMNS), flush=True)
