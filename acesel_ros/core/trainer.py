@@ -290,14 +290,14 @@ def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, f
     holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
     known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
-    white, keys = memory_keys(buf.feats[rows], cfg.memory_dims, rng)
+    feats = buf.feats[rows]
+    white, keys = memory_keys(feats, cfg.memory_dims, rng)
     coords = torch.zeros(len(rows), 3)
     coords[known] = buf.gt[rows][known].float()
     tri = triangulate_rows(keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
                            np.stack([f.K for f in frames]), np.stack([f.c2w for f in frames]))
     coords[tri.valid] = tri.points[tri.valid]  # only rows asked (~known) are ever valid
     rest = ~known & ~tri.valid
-    feats = buf.feats[rows]
     head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
     for j, head in enumerate(heads):  # only the rows left unlabelled ask a head
         mine = torch.nonzero((head_of == j) & rest).reshape(-1)
