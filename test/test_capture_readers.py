@@ -411,7 +411,7 @@ def test_export_holdout_split_rule(tmp_path):
 
 
 def test_holdout_offsets_are_folds_that_hold_out_each_frame_once(tmp_path):
-    from acesel_ros.data.holdout import holdout_split
+    from acesel_ros.data.holdout import held_out_index, holdout_split
     names = [f"f{i:02d}" for i in range(11)]
     _ace_input(tmp_path / "in", names)
     frames = read_frames(tmp_path / "in")
@@ -424,6 +424,7 @@ def test_holdout_offsets_are_folds_that_hold_out_each_frame_once(tmp_path):
     for bad in (-1, 5):
         with pytest.raises(InputError, match=f"offset: .* in 0..4, got {bad}"):
             holdout_split(frames, 5, bad)
+    assert [held_out_index(n) for n in (2, 3, 4, 5)] == [1, 1, 2, 2] and held_out_index(5, 0) == 0
 
 
 def test_export_capture_writes_undistorted_images_and_opencv_poses(tmp_path):

@@ -18,7 +18,7 @@ from pathlib import Path
 from acesel_ros.core.atomic import atomic_dir, write_text_atomic
 from acesel_ros.core.errors import InputError
 from acesel_ros.data.ace_layout import write_ace_folder
-from acesel_ros.data.holdout import holdout_split
+from acesel_ros.data.holdout import held_out_index, holdout_split
 from acesel_ros.data.reader_protocol import ReadOptions
 from acesel_ros.data.registry import read_frames
 
@@ -74,7 +74,7 @@ def ensure_real_scene(out_root: Path, name: str, root: Path, offset: int | None 
     source = (root / cap.folder).resolve()
     path = real_scene_dir(out_root, name, offset)
     meta = {"real_capture": name, "source": str(source), "holdout_every": cap.holdout_every,
-            "holdout_offset": cap.holdout_every // 2 if offset is None else offset}
+            "holdout_offset": held_out_index(cap.holdout_every, offset)}
     info = path / "scene.json"
     if info.is_file():
         saved = json.loads(info.read_text())
