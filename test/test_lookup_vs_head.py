@@ -62,3 +62,9 @@ def test_pose_shares_scores_pooled_coordinates():
     assert hr.pose_shares([q], [wrong], solver)["pct_10cm5deg"] == 0.0
     pooled = hr.pose_shares([q], [torch.cat([wrong, world])], solver)  # half the rows right
     assert pooled["pct_5cm5deg"] == 100.0 and pooled["med_cm"] < 1.0
+    # a real capture's units: the pose 0.03 off is 3 "cm" at cm = 0.01, 6 at cm = 0.005
+    off = hr.Query(q.feats, pix, K, pose.copy())
+    off.pose[:3, 3] += [0.03, 0.0, 0.0]
+    metric, real = hr.pose_shares([off], [world], solver), hr.pose_shares([off], [world], solver, cm=0.005)
+    assert metric["pct_5cm5deg"] == 100.0 and abs(metric["med_cm"] - 3.0) < 0.05
+    assert real["pct_5cm5deg"] == 0.0 and real["pct_10cm5deg"] == 100.0 and abs(real["med_cm"] - 6.0) < 0.1

@@ -3,6 +3,7 @@
     python -m acesel_lab.diagnostics.head_recipes --scene SCENE --seconds 170 \
         --recipe wide:head_width=512 --recipe narrow:head_width=256,whiten_dims=128 [--out CSV]
         --recipe fixed:head_width=256,its=2700     # a fixed iteration count instead of --seconds
+        --real                                     # a real capture: errors in 0.2 % of its spread
 
 The buffer (attention warm-up + fill, with the base preset's settings) is made once per scene
 and kept in --cache, so every recipe trains on the very same samples. Each recipe trains for
@@ -25,6 +26,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from acesel_ros.cli.common import run_main, settings
+from acesel_ros.cli.evaluate import spread
 from acesel_ros.core.buffer import Buffer, encode, fill_buffer
 from acesel_ros.core.config import preset
 from acesel_ros.core.encoder import feature_centres, load_encoder
@@ -103,24 +105,26 @@ def encoded_queries(scene: Path, encoder, height: int, device) -> list[Query]:
     return out
 
 
-def pose_shares(queries: list[Query], coords: list[torch.Tensor], solver) -> dict:
+def pose_shares(queries: list[Query], coords: list[torch.Tensor], solver, cm: float = 0.01) -> dict:
     """Solve each query from its cells' coordinates (M x 3, or a multiple of its cells: several
-    coordinates per cell, pooled) and score: shares within 5 cm / 5 deg and 10 cm / 5 deg, medians."""
+    coordinates per cell, pooled) and score: shares within 5 cm / 5 deg and 10 cm / 5 deg, medians.
+    `cm`: what a centimetre is in the scene's units (a real capture's: 0.2 % of its spread)."""
     errs = []
     for q, xyz in zip(queries, coords):
         pix = np.tile(q.pix, (len(xyz) // len(q.pix), 1))
         r = solve_pose(pix, xyz.numpy().astype(np.float64), q.K, solver)
         errs.append(pose_error(r.pose, q.pose) if r.ok else (np.inf, np.inf))
     rot, tr = np.array(errs).T
+    tr_cm = tr / cm
     n = len(errs)
-    return {"pct_5cm5deg": round(float(100.0 * np.sum((tr < 0.05) & (rot < 5)) / n), 2),
-            "pct_10cm5deg": round(float(100.0 * np.sum((tr < 0.10) & (rot < 5)) / n), 2),
-            "med_cm": round(float(np.median(tr) * 100), 2), "med_deg": round(float(np.median(rot)), 2)}
+    return {"pct_5cm5deg": round(float(100.0 * np.sum((tr_cm < 5) & (rot < 5)) / n), 2),
+            "pct_10cm5deg": round(float(100.0 * np.sum((tr_cm < 10) & (rot < 5)) / n), 2),
+            "med_cm": round(float(np.median(tr_cm)), 2), "med_deg": round(float(np.median(rot)), 2)}
 
 
-def score(head, queries: list[Query], solver) -> dict:
+def score(head, queries: list[Query], solver, cm: float = 0.01) -> dict:
     with torch.no_grad():
-        return pose_shares(queries, [head.predict_map(q.feats).reshape(-1, 3) for q in queries], solver)
+        return pose_shares(queries, [head.predict_map(q.feats).reshape(-1, 3) for q in queries], solver, cm)
 
 
 def _main(argv) -> int:
@@ -133,6 +137,9 @@ def _main(argv) -> int:
     p.add_argument("--cache", default="runs/head_cache")
     p.add_argument("--out", default=None, help="CSV of the rows (appended)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--real", action="store_true",
+                   help="a real capture in its own units: a cm is 0.2 %% of the mapping cameras' spread "
+                        "(5 cm reads as 1 %% of it, 10 cm as 2 %%)")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -144,6 +151,7 @@ def _main(argv) -> int:
     buf, frames, centre = scene_buffer(scene, Path(args.cache), base, encoder, device)
     print(f"buffer {len(buf)} ({time.time() - t0:.0f} s)", flush=True)
     queries = encoded_queries(scene, encoder, base.image_height, device)
+    cm = 0.002 * spread([f.c2w for f in frames]) if args.real else 0.01
     recipes = []
     for spec in args.recipe:
         name, _, fields = spec.partition(":")
@@ -157,7 +165,7 @@ def _main(argv) -> int:
             head, _, fit = train_timed(buf, frames, centre, cfg, device, seed,
                                        seconds=None if its else args.seconds, iterations=its)
             row = {"scene": scene.name, "recipe": name, "settings": ",".join(f"{k}={v}" for k, v in over.items()),
-                   "seed": seed, **fit, **score(head, queries, SolverConfig())}
+                   "seed": seed, **fit, **score(head, queries, SolverConfig(), cm)}
             report(row, args.out)
     return 0
 
