@@ -205,11 +205,41 @@ def test_presets_and_bad_config():
     assert {k for k in long_ if long_[k] != wide[k]} == {"head_width"}
     assert wide["head_width"] == preset("paper").head_width == 512
     from acesel_ros.cli.map import build_parser
-    assert build_parser().parse_args(["in", "--output", "m"]).preset == "cpu_wide"
+    from acesel_ros.core.config import resolve_preset
+    assert build_parser().parse_args(["in", "--output", "m"]).preset == "auto"
+    assert (resolve_preset("auto", True), resolve_preset("auto", False)) == ("budget", "cpu_wide")
+    assert resolve_preset("cpu", True) == resolve_preset("cpu", False) == "cpu"
     with pytest.raises(InputError, match="preset"):
         preset("fast")
+    with pytest.raises(InputError, match="preset: 'auto' stands for a preset chosen from the input"):
+        preset("auto")
     with pytest.raises(InputError, match="sampling"):
         preset("cpu", sampling={"strategy": "best"})
+
+
+def test_acesel_map_auto_takes_budget_with_depth_and_cpu_wide_without(tmp_path, capsys):
+    """The default preset on the same tiny room: with its depth the map is `budget`'s (a memory,
+    a 256-wide head, a time budget), with --no-depth `cpu_wide`'s (512 wide, a fixed schedule,
+    no memory); --set and --minutes apply to whichever is chosen, and a bad value is refused
+    before the input is read."""
+    from acesel_lab.scenes.synthetic import generate_scene
+    from acesel_ros.cli.map import main as map_main
+    from acesel_ros.core.mapcheck import check_map
+
+    scene = generate_scene(tmp_path / "s", seed=6, n_train=8, n_test=1, height=120)
+    small = ["--set", "image_height=120", "--set", "buffer_size=20000", "--set", "max_iterations=20",
+             "--set", "attention_iterations=5", "--set", "memory_rows=2000", "--minutes", "0.4"]
+    assert map_main([str(scene), "--output", str(tmp_path / "d.acesel"), *small]) == 0
+    assert "preset auto: budget, as the input has depth" in capsys.readouterr().out
+    assert map_main([str(scene), "--output", str(tmp_path / "rgb.acesel"), "--no-depth", *small]) == 0
+    assert "preset auto: cpu_wide, as the input has no depth" in capsys.readouterr().out
+    d, rgb = (check_map(tmp_path / f"{n}.acesel").metadata for n in ("d", "rgb"))
+    assert (d["head_width"], d["memory_rows"], d["config"]["whiten_dims"]) == (256, 2000, 128)
+    assert (rgb["head_width"], rgb["config"]["whiten_dims"], rgb["config"]["memory_rows"]) == (512, 0, 2000)
+    assert d["config"]["minutes"] == rgb["config"]["minutes"] == 0.4
+    assert map_main([str(tmp_path / "missing"), "--output", str(tmp_path / "x.acesel"),
+                     "--set", "fill_share=2"]) == 2
+    assert "--set fill_share: must lie in (0, 1)" in capsys.readouterr().err
 
 
 def test_config_errors_name_the_field_and_the_cli_names_its_flag():

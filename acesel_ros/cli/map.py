@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.config import DEFAULT_PRESET, PRESETS, STRATEGIES
+from ..core.config import AUTO_CHOICE, AUTO_PRESET, DEFAULT_PRESET, PRESET_NAMES, STRATEGIES, resolve_preset
+from ..core.frames import carries_depth
 from .bag_args import add_bag_arguments
 from .common import add_common, mapping_config, merge_settings, run_main, settings
 from .input_args import read_input
@@ -22,11 +23,12 @@ def build_parser() -> argparse.ArgumentParser:
                                   "(transforms.json or poses_bounds.npy), or bag")
     p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
-    p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT_PRESET,
-                   help=f"mapping budget (default {DEFAULT_PRESET}; budget: within --minutes "
-                        "(5.5 by default) sized to this machine, 2-2.4x faster, less accurate within 5 cm; cpu_long: its "
-                        "256-wide head, about 1.45x faster; cpu: about 3.5x faster, less accurate; "
-                        "paper: ACE's, for a GPU)")
+    p.add_argument("--preset", choices=list(PRESET_NAMES), default=DEFAULT_PRESET,
+                   help=f"mapping schedule (default {DEFAULT_PRESET}: {AUTO_CHOICE[True]} where the input has "
+                        f"depth, {AUTO_CHOICE[False]} where it has none; budget: within --minutes (5.5 by "
+                        "default) sized to this machine, about 4x faster than cpu_wide; cpu_wide: the best "
+                        "fixed schedule on a CPU; cpu_long: its 256-wide head, about 1.45x faster, less "
+                        "accurate; cpu: about 3.5x faster, less accurate; paper: ACE's, for a GPU)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60; nested fields as "
@@ -52,14 +54,22 @@ def _main(argv) -> int:
                 sampling={"strategy": args.sampling})
     if args.minutes is not None:
         base["minutes"] = args.minutes
-    cfg = mapping_config(args.preset, merge_settings(base, settings(args)), FLAGS)
+    overrides = merge_settings(base, settings(args))
+    first = resolve_preset(args.preset, True)
+    cfg = mapping_config(first, overrides, FLAGS)  # a bad value fails before the input is read
     frames = read_input(args.input, args, "train", progress=not args.quiet)
+    with_depth = not args.no_depth and carries_depth(frames)
+    name = resolve_preset(args.preset, with_depth)
+    if name != first:
+        cfg = mapping_config(name, overrides, FLAGS)
+    if args.preset == AUTO_PRESET and not args.quiet:
+        print(f"preset {AUTO_PRESET}: {name}, as the input has {'' if with_depth else 'no '}depth", flush=True)
     out = Path(args.output)
     plots = Path(args.plots) if args.plots else out.parent / (out.stem + "_plots")
     s = train_map(frames, out, cfg, progress=not args.quiet, encoder_path=args.encoder, plots_dir=plots)
     t = s["time_s"]
     print(f"map: {out} ({s['map_bytes'] / 1e6:.1f} MB) from {s['frames']} frames"
-          f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {args.preset}, "
+          f"{' with depth' if s['with_depth'] else ''}, sampling {args.sampling}, preset {name}, "
           f"{len(s['heads'])} head(s), buffer {s['buffer']}, "
           f"{'/'.join(str(h['iterations']) for h in s['heads'])} head iterations"
           f"{memory_line(s)}; "

@@ -1,18 +1,21 @@
 """Mapping configuration as small dataclasses, and the presets, all in one place.
 
 Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
-- `cpu_wide` (DEFAULT_PRESET, what `acesel-map` uses): the best map from a fixed schedule on a
-  CPU: a 1.2 M-feature buffer and 2700 iterations of the paper's 512-wide head (a 3.2 MB map).
+- `auto` (DEFAULT_PRESET, what `acesel-map` uses): `budget` where the input has depth, `cpu_wide`
+  where it has none (`auto_preset`). With depth, `budget` mapped an 80-frame room in 24 % of
+  `cpu_wide`'s time and beat it on the three generated scenes; without depth it is 4-5x faster
+  than `cpu_wide` but behind on the forward-facing fern (17 % against 67 % within 2 % of the
+  camera spread over three folds), so an RGB-only input keeps `cpu_wide`'s schedule
+  (docs/benchmarks.md, "Side by side", "fern over five folds").
 - `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
   head on whitened features with batch 2048 for as many iterations as fit in the rest
   (docs/method.md, "Head training under a time budget"), and the map keeps a scene memory of
-  50 000 buffer rows (docs/method.md, "Scene memory"). It mapped an 80-frame room in 24 % of
-  `cpu_wide`'s time and beat it on the three generated scenes (with depth); on the real
-  RGB-only fox capture it is ahead within 1 % of the camera spread and level within 2 %; on
-  the forward-facing fern it is behind (17 % against 67 % within 2 % over three folds;
-  docs/benchmarks.md, "Side by side", "fern over five folds"); its queries take about 30-190 ms
-  longer.
+  50 000 buffer rows (docs/method.md, "Scene memory"). On the real RGB-only fox capture it is
+  ahead of `cpu_wide` within 1 % of the camera spread and level within 2 %, on fern behind; its
+  queries take about 30-190 ms longer.
+- `cpu_wide`: the best map from a fixed schedule on a CPU: a 1.2 M-feature buffer and 2700
+  iterations of the paper's 512-wide head (a 3.2 MB map).
 - `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
@@ -114,15 +117,31 @@ PRESETS = {
 }
 
 
-DEFAULT_PRESET = "cpu_wide"  # acesel-map without --preset: the best fixed-schedule map
+AUTO_PRESET = "auto"  # not a table of its own: the preset below for the input at hand
+AUTO_CHOICE = {True: "budget", False: "cpu_wide"}  # input with depth -> preset
+DEFAULT_PRESET = AUTO_PRESET  # acesel-map without --preset
 QUICK_PRESET = "cpu"  # the demo and the quick benchmark comparisons
+PRESET_NAMES = (AUTO_PRESET, *PRESETS)  # what --preset accepts
+
+
+def auto_preset(with_depth: bool) -> str:
+    """The preset `auto` stands for: `budget` for an input with depth, `cpu_wide` for one without."""
+    return AUTO_CHOICE[bool(with_depth)]
+
+
+def resolve_preset(name: str, with_depth: bool) -> str:
+    """`name`, or for `auto` the preset it stands for on an input with or without depth."""
+    return auto_preset(with_depth) if name == AUTO_PRESET else name
 
 
 def preset(name: str, **overrides) -> MappingConfig:
     """The preset `name` with overrides; `sampling=`/`loss=` take dicts or dataclasses.
     Raises ConfigError naming the field of any unknown or out-of-range value."""
+    if name == AUTO_PRESET:
+        raise ConfigError("preset", f"{AUTO_PRESET!r} stands for a preset chosen from the input "
+                                    "(resolve_preset), not a table of its own")
     if name not in PRESETS:
-        raise ConfigError("preset", f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+        raise ConfigError("preset", f"unknown preset {name!r} (choose from {', '.join(PRESET_NAMES)})")
     values = {**PRESETS[name], **overrides}
     cfg = MappingConfig()
     known = {f.name for f in fields(MappingConfig)}
