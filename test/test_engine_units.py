@@ -196,14 +196,17 @@ def test_encoder_interface_and_roundtrip(tmp_path):
 def test_presets_and_bad_config():
     assert preset("paper").buffer_size == 8_000_000 and preset("paper").batch_size == 5120
     assert preset("cpu", sampling={"strategy": "edge"}).sampling.strategy == "edge"
-    # cpu_long is cpu with 3x the buffer and 3x the iterations, nothing else; cpu_wide, acesel-map's
-    # default, is cpu_long with the paper's head width, nothing else
-    short, long_ = preset("cpu").to_dict(), preset("cpu_long").to_dict()
-    wide = preset("cpu_wide").to_dict()
-    assert {k for k in short if short[k] != long_[k]} == {"buffer_size", "max_iterations"}
-    assert (long_["buffer_size"], long_["max_iterations"]) == (3 * short["buffer_size"], 3 * short["max_iterations"])
-    assert {k for k in long_ if long_[k] != wide[k]} == {"head_width"}
+    # cpu_wide (auto's choice without depth) is cpu with 3x the buffer, 3x the iterations and the
+    # paper's head width, nothing else; the lab's cpu_long is it with cpu's head width
+    from acesel_lab.presets import preset as lab_preset
+    short, wide = preset("cpu").to_dict(), preset("cpu_wide").to_dict()
+    long_ = lab_preset("cpu_long").to_dict()
+    assert {k for k in short if short[k] != wide[k]} == {"buffer_size", "max_iterations", "head_width"}
+    assert (wide["buffer_size"], wide["max_iterations"]) == (3 * short["buffer_size"], 3 * short["max_iterations"])
+    assert {k for k in long_ if long_[k] != wide[k]} == {"head_width"} and long_["head_width"] == 256
     assert wide["head_width"] == preset("paper").head_width == 512
+    with pytest.raises(InputError, match="unknown preset 'cpu_long'"):
+        preset("cpu_long")  # not a product preset
     from acesel_ros.cli.map import build_parser
     from acesel_ros.core.config import resolve_preset
     assert build_parser().parse_args(["in", "--output", "m"]).preset == "auto"
@@ -270,9 +273,9 @@ def test_head_iterations_are_capped_by_epochs_of_the_buffer():
     from acesel_ros.core.trainer import head_iterations
     assert head_iterations(400_000, preset("cpu")) == 900
     assert head_iterations(400_000, preset("cpu", max_iterations=2700)) == 1562
-    assert head_iterations(924_271, preset("cpu_long")) == 2700
-    assert head_iterations(924_271, preset("cpu_long", max_iterations=8100)) == 3610
-    assert head_iterations(924_271, preset("cpu_long", max_iterations=0)) == 3610
+    assert head_iterations(924_271, preset("cpu_wide")) == 2700
+    assert head_iterations(924_271, preset("cpu_wide", max_iterations=8100)) == 3610
+    assert head_iterations(924_271, preset("cpu_wide", max_iterations=0)) == 3610
     assert head_iterations(100, preset("cpu")) == 20  # batch shrinks to the buffer: 20 epochs
     assert head_iterations(1, preset("cpu", epochs=0.01)) == 1
 

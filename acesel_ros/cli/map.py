@@ -27,8 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"mapping schedule (default {DEFAULT_PRESET}: {AUTO_CHOICE[True]} where the input has "
                         f"depth, {AUTO_CHOICE[False]} where it has none; budget: within --minutes (5.5 by "
                         "default) sized to this machine, about 4x faster than cpu_wide; cpu_wide: the best "
-                        "fixed schedule on a CPU; cpu_long: its 256-wide head, about 1.45x faster, less "
-                        "accurate; cpu: about 3.5x faster, less accurate; paper: ACE's, for a GPU)")
+                        "fixed schedule on a CPU; cpu: about 3.5x faster, less accurate; paper: ACE's, for a GPU)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60; nested fields as "

@@ -16,7 +16,6 @@ Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
   queries take about 30-190 ms longer.
 - `cpu_wide`: the best map from a fixed schedule on a CPU: a 1.2 M-feature buffer and 2700
   iterations of the paper's 512-wide head (a 3.2 MB map).
-- `cpu_long`: `cpu_wide` with a 256-wide head: about 1.45x faster, a 0.93 MB map, less accurate.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
   of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
 - `paper`: ACE's published setting (8 M buffer, 16 epochs of batch 5120), for a GPU.
@@ -104,12 +103,10 @@ class MappingConfig:
 
 _CPU = dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
             epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100)
-_CPU_LONG = {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700}
 PRESETS = {
     "paper": {},
     "cpu": _CPU,
-    "cpu_long": _CPU_LONG,
-    "cpu_wide": {**_CPU_LONG, "head_width": 512},
+    "cpu_wide": {**_CPU, "buffer_size": 1_200_000, "max_iterations": 2700, "head_width": 512},
     # a wall-clock budget instead of a schedule: buffer and head iterations sized to this machine
     "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
                "epochs": 50.0, "batch_size": 2048,

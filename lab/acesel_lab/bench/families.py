@@ -23,7 +23,7 @@ from .plan import overrides, plan, run_key
 def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
     """Train one map and evaluate it on the scene's test split; a flat result row."""
     from acesel_ros.cli.evaluate import evaluate, spread
-    from acesel_ros.core.config import preset
+    from acesel_lab.presets import preset
     from acesel_ros.core.localizer import Localizer
     from acesel_ros.core.trainer import train_map
     from acesel_ros.data.ace_layout import read_ace_folder
@@ -62,7 +62,7 @@ def run_one(run: dict, scene: Path, args, map_path: Path) -> dict:
 
 
 def families_mode(args) -> int:
-    from acesel_ros.core.config import preset
+    from acesel_lab.presets import preset
 
     if args.scene:
         raise InputError("--scene cannot be combined with --families/--ensemble/--sigma-gamma/--encoders "

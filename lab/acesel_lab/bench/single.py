@@ -26,7 +26,7 @@ def latency(loc, frames, n: int) -> dict:
 
 def single_scene(args) -> int:
     from acesel_ros.cli.evaluate import evaluate
-    from acesel_ros.core.config import preset
+    from acesel_lab.presets import preset
     from acesel_ros.core.localizer import Localizer
     from acesel_ros.core.trainer import train_map
     from acesel_ros.data.ace_layout import read_ace_folder

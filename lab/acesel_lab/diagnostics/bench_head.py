@@ -22,7 +22,7 @@ import torch
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core.buffer import Buffer
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.trainer import train_head
 

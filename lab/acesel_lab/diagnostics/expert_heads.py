@@ -21,7 +21,7 @@ from torch import nn
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core.clustering import kmeans
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.solver import SolverConfig

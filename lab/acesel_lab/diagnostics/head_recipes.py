@@ -28,7 +28,7 @@ from safetensors.torch import load_file, save_file
 from acesel_ros.cli.common import run_main, settings
 from acesel_ros.cli.evaluate import spread
 from acesel_ros.core.buffer import Buffer, encode, fill_buffer
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.encoder import feature_centres, load_encoder
 from acesel_ros.core.frames import resize_to_height, to_grey
 from acesel_ros.core.geometry import pose_error

@@ -26,7 +26,7 @@ import torch
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core import trainer
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.head import RegressionHead
 from acesel_ros.core.solver import SolverConfig

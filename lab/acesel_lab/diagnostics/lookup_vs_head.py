@@ -29,7 +29,7 @@ import torch.nn.functional as F
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core.buffer import Buffer
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.prepared import prepare
 from acesel_ros.core.solver import SolverConfig

@@ -24,7 +24,7 @@ import torch
 
 from acesel_ros.cli.common import run_main
 from acesel_ros.core import mapfile
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.maplayout import build_head

@@ -32,7 +32,7 @@ import numpy as np
 from acesel_ros.cli.common import run_main, settings
 from acesel_ros.cli.evaluate import evaluate, spread
 from acesel_ros.core.atomic import atomic_path, write_text_atomic
-from acesel_ros.core.config import preset
+from acesel_lab.presets import preset
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
