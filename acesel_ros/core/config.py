@@ -3,10 +3,11 @@
 Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
 - `auto` (DEFAULT_PRESET, what `acesel-map` uses): `budget` where the input has depth, `cpu_wide`
   where it has none (`auto_preset`). With depth, `budget` mapped an 80-frame room in 24 % of
-  `cpu_wide`'s time and beat it on the three generated scenes; without depth it is 4-5x faster
+  `cpu_wide`'s time and beat it on all four generated scene families (on a 100 m street 100 %
+  of queries within 5 cm against none localized); without depth it is 4-5x faster
   than `cpu_wide` but behind on the forward-facing fern (17 % against 67 % within 2 % of the
   camera spread over three folds), so an RGB-only input keeps `cpu_wide`'s schedule
-  (docs/benchmarks.md, "Side by side", "fern over five folds").
+  (docs/benchmarks.md, "Side by side", "fern over five folds", "The default: `auto`").
 - `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
   of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
   head on whitened features with batch 2048 for as many iterations as fit in the rest
