@@ -257,6 +257,33 @@ def test_nerf_depth_with_integer_scale(tmp_path):
     assert np.allclose(read_frames(tmp_path)[0].load_depth(), raw * 0.001, atol=1e-7)
 
 
+def test_ace_and_nerf_read_the_same_depth_png_alike(tmp_path):
+    """One depth rule for every reader: the same millimetre PNG (with 0 and 65535 pixels) gives
+    the same metres from an ACE folder and from a transforms.json."""
+    mm = np.random.default_rng(6).integers(1, 65535, (32, 48), dtype=np.uint16)
+    mm[0, 0], mm[5, 7], mm[31, 47] = 0, 65535, 65534
+    ace = tmp_path / "ace"
+    for sub in ("rgb", "poses", "calibration", "depth"):
+        (ace / sub).mkdir(parents=True)
+    write_image(ace / "rgb" / "a.png", 32, 48)
+    (ace / "poses" / "a.txt").write_text("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    (ace / "calibration" / "a.txt").write_text("50\n")
+    assert cv2.imwrite(str(ace / "depth" / "a.png"), mm)
+    data = {"fl_x": 50, "frames": [{"file_path": "rgb/a.png", "depth_file_path": "depth/a.png",
+                                    "transform_matrix": np.eye(4).tolist()}]}
+    (ace / "transforms.json").write_text(json.dumps(data))  # beside rgb/: read explicitly
+    (from_ace,) = read_ace_folder(ace)
+    (from_nerf,) = read_nerf_transforms(ace / "transforms.json")
+    d_ace, d_nerf = from_ace.load_depth(), from_nerf.load_depth()
+    assert d_ace.dtype == d_nerf.dtype == np.float32
+    np.testing.assert_array_equal(d_ace, d_nerf)
+    assert d_ace[0, 0] == 0 and d_ace[5, 7] == 0  # 0 and 65535: unknown in both
+    np.testing.assert_allclose(d_ace[31, 47], 65.534, rtol=1e-6)
+    known = (mm != 0) & (mm != 65535)
+    assert np.count_nonzero(d_ace) == np.count_nonzero(known) == mm.size - 2
+    np.testing.assert_allclose(d_ace[known], mm[known] * 0.001, rtol=1e-6)
+
+
 def test_nerf_missing_images_are_counted_in_one_warning(tmp_path, caplog):
     rng = np.random.default_rng(6)
     path = write_transforms(tmp_path, [rand_pose(rng) for _ in range(5)], intrinsics(50, 50, 24, 16),

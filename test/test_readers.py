@@ -141,7 +141,8 @@ def test_depth_png_millimetres_to_metres(tmp_path):
     cv2.imwrite(str(folder / "depth" / "a0.png"), mm)
     d = read_ace_folder(folder)[0].load_depth()
     assert d.dtype == np.float32 and d.shape == (H, W)
-    assert d[0, 0] == np.float32(1.234) and d[1, 2] == np.float32(0.001)
+    # float32 arithmetic (mm * 0.001), as the bag's depth: within one float32 step of the metres
+    np.testing.assert_allclose([d[0, 0], d[1, 2]], [1.234, 0.001], rtol=2e-7, atol=0)
     assert d[5, 5] == np.float32(65.0)
     assert d[3, 3] == 0.0  # 65535 = unknown (raw 7-Scenes)
     assert np.count_nonzero(d) == 3

@@ -3,7 +3,8 @@
     FOLDER/rgb/NAME.(png|jpg|jpeg)   image
     FOLDER/poses/NAME.txt            4x4 camera-to-world, 4 lines of 4 numbers
     FOLDER/calibration/NAME.txt      one number (focal, principal point at the image centre) or 3x3 K
-    FOLDER/depth/NAME.(npy|png)      optional: float32 metres, or uint16 millimetres (0 = unknown)
+    FOLDER/depth/NAME.(npy|png)      optional: float32 metres, or uint16 millimetres (0 and 65535
+                                     = unknown, as 7-Scenes; an integer .npy is millimetres too)
 
 Files are paired by stem. A trailing type tag on a stem (`.color`, `.pose`, `.depth`, ...; the raw
 7-Scenes naming `frame-000000.color.png` / `frame-000000.pose.txt`) is ignored for pairing, so
@@ -24,19 +25,15 @@ import numpy as np
 
 from ..core.atomic import write_bytes_atomic
 from ..core.errors import InputError
-from ..core.frames import Frame, read_image
-from ..core.geometry import intrinsics, is_rigid, valid_intrinsics
+from ..core.frames import Frame
+from ..core.geometry import intrinsics, valid_intrinsics
+from .depth_file import DEPTH_SUFFIXES, read_depth_file
+from .image_file import IMAGE_SUFFIXES, ImageFile
 from .imagesize import image_size
+from .rigid_pose import check_rigid
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-DEPTH_SUFFIXES = (".npy", ".png")  # .npy preferred when both exist
-# Orthonormality tolerance for pose files: text with ~6 decimals is off by ~1e-6; a scaled or sheared
-# matrix is off by far more than this.
-RIGID_TOL = 1e-3
 _TAGS = (".color", ".rgb", ".image", ".pose", ".poses", ".calibration", ".calib", ".intrinsics",
          ".depth")
-# 7-Scenes marks unknown depth with 65535 as well as 0.
-_DEPTH_PNG_INVALID = 65535
 
 
 def holds_rgb(path, split: str = "train") -> bool:
@@ -120,9 +117,7 @@ def read_pose_file(path: Path) -> np.ndarray:
     T = np.array(vals, dtype=np.float64).reshape(4, 4)
     if not np.all(np.isfinite(T)):
         raise InputError(f"{path}: pose contains non-finite values (nan/inf)")
-    if not is_rigid(T, tol=RIGID_TOL):
-        raise InputError(f"{path}: pose is not a rigid transform (rotation must be orthonormal with "
-                         f"det +1 and the last row 0 0 0 1)")
+    check_rigid(T, str(path), "pose")
     return T
 
 
@@ -146,43 +141,13 @@ def read_calibration_file(path: Path, image_path: Path) -> np.ndarray:
 
 
 def load_depth_file(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    """HxW float32 metres (0 = unknown) from .npy metres or .png uint16 millimetres."""
-    path = Path(path)
-    if path.suffix.lower() == ".npy":
-        try:
-            d = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise InputError(f"{path}: cannot read depth array ({e})") from None
-        if d.ndim == 3 and d.shape[2] == 1:
-            d = d[:, :, 0]
-        if d.ndim != 2 or not np.issubdtype(d.dtype, np.number):
-            raise InputError(f"{path}: depth must be an HxW numeric array, got {d.dtype} {d.shape}")
-        d = d.astype(np.float32)
-        d[~np.isfinite(d) | (d < 0)] = 0.0
-    else:
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if raw is None or raw.size == 0:
-            raise InputError(f"{path}: cannot read depth image")
-        if raw.ndim != 2 or raw.dtype != np.uint16:
-            raise InputError(f"{path}: depth PNG must be single-channel uint16 millimetres, got "
-                             f"{raw.dtype} {raw.shape}")
-        raw = raw.copy()
-        raw[raw == _DEPTH_PNG_INVALID] = 0
-        d = (raw.astype(np.float64) / 1000.0).astype(np.float32)
+    """HxW float32 metres (0 = unknown) from .npy metres or .png uint16 millimetres, checked
+    against the image's `shape` (H, W)."""
+    d = read_depth_file(path)
     if d.shape != tuple(shape):
         raise InputError(f"{path}: depth is {d.shape[1]}x{d.shape[0]} but the image is "
                          f"{shape[1]}x{shape[0]}")
     return d
-
-
-def _image_loader(path: Path, size: tuple[int, int]):
-    def load():
-        img = read_image(path)
-        if (img.shape[1], img.shape[0]) != size:
-            raise InputError(f"{path}: decoded size {img.shape[1]}x{img.shape[0]} differs from header "
-                             f"{size[0]}x{size[1]}")
-        return img
-    return load
 
 
 def _depth_loader(path: Path, size: tuple[int, int]):
@@ -232,7 +197,7 @@ def read_ace_folder(path, split: str = "train", require_poses: bool = True) -> l
         K = read_calibration_file(cals[key], img_path)
         load_depth = _depth_loader(depths[key], size) if key in depths else None
         frames.append(Frame(name=img_path.stem, K=K, pose=pose,
-                            load_image=_image_loader(img_path, size),
+                            load_image=ImageFile(img_path, *size),
                             load_depth=load_depth, source=str(img_path)))
     frames.sort(key=lambda fr: fr.name)
     return frames

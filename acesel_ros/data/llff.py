@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.frames import Frame, read_image
+from ..core.frames import Frame
 from ..core.geometry import intrinsics, is_rigid, make_pose
-from .ace_layout import IMAGE_SUFFIXES, RIGID_TOL
+from .image_file import IMAGE_SUFFIXES, ImageFile
 from .imagesize import image_size
+from .rigid_pose import RIGID_TOL
 
 POSES_BOUNDS = "poses_bounds.npy"
 _IMAGE_DIR = re.compile(r"^images(?:_(\d+))?$")
@@ -107,19 +108,8 @@ def read_llff(folder) -> list[Frame]:
         if abs(W - w * s) > max(1.0, 0.005 * W):
             raise InputError(f"{where}: image is {W}x{H}, not a rescale of the recorded {w:g}x{h:g}")
         K = intrinsics(f * s, f * s, W / 2.0, H / 2.0)
-        frames.append(Frame(name=img_path.stem, K=K, pose=T, load_image=_ImageLoader(img_path, (W, H)),
+        frames.append(Frame(name=img_path.stem, K=K, pose=T, load_image=ImageFile(img_path, W, H),
                             load_depth=None, source=str(img_path)))
     frames.sort(key=lambda fr: fr.name)
     return frames
 
-
-class _ImageLoader:
-    def __init__(self, path: Path, size: tuple[int, int]):
-        self.path, self.size = path, size
-
-    def __call__(self) -> np.ndarray:
-        img = read_image(self.path)
-        if (img.shape[1], img.shape[0]) != self.size:
-            raise InputError(f"{self.path}: decoded size {img.shape[1]}x{img.shape[0]} differs from "
-                             f"header {self.size[0]}x{self.size[1]}")
-        return img

@@ -27,7 +27,8 @@ Depth (optional): `depth_file_path` (nerfstudio) or `depth_path` (instant-ngp), 
 `file_path`; a PNG (uint16) or .npy. Integer values are multiplied by `integer_depth_scale`
 (instant-ngp's convention: the scale that turns a stored integer into the capture's units, e.g.
 0.001 for millimetre PNGs when the poses are in metres); it defaults to 0.001, nerfstudio's
-default millimetre factor. Float .npy depth is taken as the capture's units as is. 0 = unknown.
+default millimetre factor. Float .npy depth is taken as the capture's units as is. 0 and 65535
+mean unknown (io/depth.py's rule for every depth source).
 A depth map of another size with the image's aspect ratio is resized (nearest); distorted depth
 is undistorted like the image (nearest).
 """
@@ -42,11 +43,13 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.frames import Frame, read_image
-from ..core.geometry import intrinsics, is_rigid, scale_intrinsics
-from .ace_layout import IMAGE_SUFFIXES, RIGID_TOL
-from .imagesize import image_size
+from ..core.frames import Frame
+from ..core.geometry import intrinsics, scale_intrinsics
 from ..io.undistort import Undistorter
+from .depth_file import read_depth_file
+from .image_file import IMAGE_SUFFIXES, ImageFile
+from .imagesize import image_size
+from .rigid_pose import check_rigid
 
 log = logging.getLogger(__name__)
 
@@ -148,9 +151,7 @@ def _pose(frame: dict, where: str) -> np.ndarray:
                          f"{'x'.join(map(str, T.shape)) or 'scalar'}")
     if not np.all(np.isfinite(T)):
         raise InputError(f"{where}: 'transform_matrix' holds non-finite values")
-    if not is_rigid(T, tol=RIGID_TOL):
-        raise InputError(f"{where}: 'transform_matrix' is not a rigid transform (rotation must be "
-                         f"orthonormal with det +1 and the last row 0 0 0 1)")
+    check_rigid(T, where, "'transform_matrix'")
     return T @ GL_TO_CV
 
 
@@ -229,7 +230,7 @@ def read_nerf_transforms(path, split: str = "train") -> list[Frame]:
             if depth_path is None:
                 raise InputError(f"{where}: depth file {base / depth_rel} not found")
             load_depth = _DepthLoader(depth_path, size, und, depth_scale)
-        frames.append(Frame(name=name, K=K, pose=pose, load_image=_ImageLoader(img_path, size, und),
+        frames.append(Frame(name=name, K=K, pose=pose, load_image=ImageFile(img_path, *size, undistorter=und),
                             load_depth=load_depth, source=str(img_path)))
     if not frames:
         raise InputError(f"{path}: none of its {len(data['frames'])} frames has its image (first "
@@ -241,43 +242,13 @@ def read_nerf_transforms(path, split: str = "train") -> list[Frame]:
     return frames
 
 
-class _ImageLoader:
-    def __init__(self, path: Path, size: tuple[int, int], und: Undistorter | None):
-        self.path, self.size, self.und = path, size, und
-
-    def __call__(self) -> np.ndarray:
-        img = read_image(self.path)
-        if (img.shape[1], img.shape[0]) != self.size:
-            raise InputError(f"{self.path}: decoded size {img.shape[1]}x{img.shape[0]} differs from "
-                             f"header {self.size[0]}x{self.size[1]}")
-        return self.und(img) if self.und is not None else img
-
-
 class _DepthLoader:
     def __init__(self, path: Path, size: tuple[int, int], und: Undistorter | None, scale: float):
         self.path, self.size, self.und, self.scale = path, size, und, scale
 
     def __call__(self) -> np.ndarray:
         p = self.path
-        if p.suffix.lower() == ".npy":
-            try:
-                raw = np.load(p, allow_pickle=False)
-            except (OSError, ValueError) as e:
-                raise InputError(f"{p}: cannot read depth array ({e})") from None
-        else:
-            raw = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-            if raw is None or raw.size == 0:
-                raise InputError(f"{p}: cannot read depth image")
-        if raw.ndim == 3 and raw.shape[2] == 1:
-            raw = raw[:, :, 0]
-        if raw.ndim != 2 or not (np.issubdtype(raw.dtype, np.integer)
-                                 or np.issubdtype(raw.dtype, np.floating)):
-            raise InputError(f"{p}: depth must be a single-channel HxW array, got {raw.dtype} "
-                             f"{raw.shape}")
-        d = raw.astype(np.float64) * self.scale if np.issubdtype(raw.dtype, np.integer) \
-            else raw.astype(np.float64)
-        d = d.astype(np.float32)
-        d[~np.isfinite(d) | (d < 0)] = 0.0
+        d = read_depth_file(p, self.scale)
         W, H = self.size
         if d.shape != (H, W):
             h, w = d.shape
