@@ -1,4 +1,5 @@
-"""Dataset readers: ACE layout (read/write), COLMAP text models, input detection."""
+"""Dataset readers: ACE layout (read/write), COLMAP text models, input detection (COLMAP binary
+models: test_colmap_binary.py)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -435,5 +436,8 @@ def test_read_frames_picks_reader(tmp_path):
         read_frames(tmp_path / "missing")
     (tmp_path / "B" / "sparse" / "0").mkdir(parents=True)
     (tmp_path / "B" / "sparse" / "0" / "cameras.bin").write_bytes(b"\0")
-    with pytest.raises(InputError, match="model_converter"):
+    with pytest.raises(InputError, match=r"sparse/0/images\.bin: not found"):
+        read_frames(tmp_path / "B")  # part of a binary model: detected, the missing file named
+    (tmp_path / "B" / "sparse" / "0" / "images.bin").write_bytes(b"\0")
+    with pytest.raises(InputError, match=r"sparse/0/cameras\.bin: file ends inside the cameras count"):
         read_frames(tmp_path / "B")

@@ -175,8 +175,7 @@ def test_first_detecting_reader_wins_and_reads(tmp_path):
 
 def test_reader_errors_name_the_file_without_flags(tmp_path):
     colmap_binary(tmp_path / "m")
-    with pytest.raises(InputError, match=r"sparse/0: binary COLMAP model; convert it with colmap "
-                                         "model_converter"):
+    with pytest.raises(InputError, match=r"sparse/0/images\.bin: not found"):
         read_frames(tmp_path / "m")
     bag = rosbag2(tmp_path / "b")
     with pytest.raises(InputError) as e:

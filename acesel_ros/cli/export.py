@@ -1,8 +1,9 @@
 """`acesel-export INPUT --output DIR [--holdout-every N] [bag flags]`: the frames acesel-map would
 train on, as an ACE-layout folder.
 
-INPUT is anything acesel-map reads: an ACE folder or SCENE (its train/ split), a COLMAP text model,
-a capture (transforms.json, poses_bounds.npy) or a bag (with the same bag flags as acesel-map).
+INPUT is anything acesel-map reads: an ACE folder or SCENE (its train/ split), a COLMAP model
+(binary or text), a capture (transforms.json, poses_bounds.npy) or a bag (with the same bag flags
+as acesel-map).
 DIR gets rgb/ poses/ calibration/ (and depth/ when the input has depth): images undistorted as
 PNG, their pinhole K, camera-to-world poses in OpenCV axes; each frame keeps its image's stem.
 With --holdout-every N, frame i of the frames sorted by name goes to DIR/test when

@@ -9,7 +9,7 @@ from ..core.frames import Frame
 from .ace_layout import holds_rgb, is_ace_folder, read_ace_folder
 from .bag.reader import read_bag_frames
 from .bag.source import is_bag
-from .colmap import binary_model_dir, binary_model_error, read_colmap_model, text_model_dir
+from .colmap import find_model, read_colmap_model
 from .llff import POSES_BOUNDS, read_llff
 from .nerf_transforms import TRANSFORMS, read_nerf_transforms, transforms_file
 from .reader_protocol import ReadOptions
@@ -86,20 +86,18 @@ class AceReader:
 
 
 class ColmapReader:
-    """A COLMAP model in the folder, in sparse/0/ or in sparse/ (text; a binary one is
-    recognised to say how to convert it)."""
+    """A COLMAP model, binary or text, in the folder, in sparse/0/ or in sparse/ (binary wins
+    where one folder holds both; part of a model is detected, so that reading names what is
+    missing)."""
 
     name = "colmap"
 
     def looks_for(self, options: ReadOptions) -> str:
-        return "cameras.txt + images.txt, sparse/0/ and sparse/ holding them"
+        return ("cameras.bin + images.bin or cameras.txt + images.txt, sparse/0/ and sparse/ "
+                "holding them")
 
     def detect(self, path: Path, options: ReadOptions) -> bool:
-        return path.is_dir() and (text_model_dir(path) is not None
-                                  or binary_model_dir(path) is not None)
+        return path.is_dir() and find_model(path) is not None
 
     def read(self, path: Path, options: ReadOptions) -> list[Frame]:
-        model = text_model_dir(path)
-        if model is None:
-            raise binary_model_error(binary_model_dir(path) or path)
-        return read_colmap_model(model)
+        return read_colmap_model(path)

@@ -8,7 +8,8 @@ Detection order:
   3. LLFF capture: a folder with poses_bounds.npy and no rgb/.
   4. ACE layout: the folder holds rgb/, or it is a SCENE holding SPLIT/rgb/ (or train/ and
      test/).
-  5. COLMAP model: cameras.txt + images.txt in the folder, in sparse/0/ or in sparse/.
+  5. COLMAP model: cameras.bin + images.bin or cameras.txt + images.txt (binary wins where
+     both are there) in the folder, in sparse/0/ or in sparse/.
 Captures come before the ACE layout because a NeRF synthetic scene has train/ and test/
 folders too, and before COLMAP because capture folders often keep the (binary) COLMAP model
 they were made from. The split applies to ACE SCENEs and transforms_SPLIT.json only.
