@@ -1,5 +1,5 @@
-"""Test-side launcher: the real localizer node (acesel_ros.ros.localizer_node.run) with a
-fake engine injected, so the node's ROS behaviour is testable without a map.
+"""Test-side launcher: the real localizer node in the real process (acesel_ros.ros.process.run)
+with a fake engine injected, so the node's ROS behaviour is testable without a map.
 
     python test/fake_localizer_node.py --ros-args -p map_path:=anything ...
 
@@ -14,6 +14,7 @@ FAKE_MAP_MAGIC, else loading raises MapFormatError (one line, as the real map ch
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -26,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acesel_ros.core.errors import MapFormatError  # noqa: E402
 from acesel_ros.core.geometry import quat_to_rotmat  # noqa: E402
-from acesel_ros.ros.localizer_node import run  # noqa: E402
+from acesel_ros.ros.localizer_node import LocalizerNode  # noqa: E402
+from acesel_ros.ros.process import run  # noqa: E402
 
 FAKE_Q_WXYZ = (0.8, 0.2, -0.4, 0.4)  # any non-trivial rotation; normalised by quat_to_rotmat
 FAKE_R = quat_to_rotmat(FAKE_Q_WXYZ)
@@ -70,4 +72,4 @@ class FakeLocalizer:
 
 
 if __name__ == "__main__":
-    sys.exit(run(sys.argv[1:], FakeLocalizer))
+    sys.exit(run(functools.partial(LocalizerNode, FakeLocalizer), sys.argv[1:]))

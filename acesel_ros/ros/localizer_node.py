@@ -11,23 +11,23 @@ most max_rate_hz per second; decoding and undistortion are acesel_ros.io's, the 
 bag input), passes the pose through the gate and publishes `pose` and
 `pose_with_covariance` stamped with the image's stamp; `~/relocalize` sends the next gated pose
 on `initialpose`. See docs/ros_node.md.
+
+The process around it (command line, autostart, spinning) is ros/process.py; /diagnostics is
+built by ros/diagnostics.py, log throttling is ros/log_throttle.py.
 """
 from __future__ import annotations
 
 import functools
 import os
-import re
 import sys
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -42,17 +42,17 @@ from ..io.camera_info import CameraModel, camera_model_from_msg, is_rectified_to
 from ..io.errors import DecodeError
 from ..io.pose import extrinsic_matrix, usable_pose
 from ..io.stamp import stamp_to_sec
+from . import process
 from .conversions import pose_stamped, pose_with_covariance_stamped
+from .diagnostics import diagnostic_array
 from .lifecycle import current_state, refuse_unavailable_transitions
-from .node_config import (PARAMS, SPECS, NodeConfig, check_runtime, check_value,
-                          covariance_policy, parse_config)
+from .log_throttle import LogThrottle
+from .node_config import (PARAMS, SPECS, NodeConfig, check_initialpose, check_runtime,
+                          check_value, covariance_policy, parse_config)
 from .relocalize import Answer, RelocalizeRequests
-from .stats import ERROR, OK, WARN, NodeStats
+from .stats import NodeStats
 from .worker import InferenceWorker
 
-PROG = "acesel-localizer"
-LOG_THROTTLE_S = 5.0
-_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # what AMCL subscribes `initialpose` with (rclcpp::SystemDefaultsQoS: reliable, volatile)
@@ -81,18 +81,21 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
-def _transition(fn):
-    """A transition callback that raises logs one line and returns ERROR (rclpy would turn the
-    exception into ERROR without saying why); the node then runs on_error."""
-    @functools.wraps(fn)
-    def wrapper(self, state):
-        try:
-            return fn(self, state)
-        except Exception as exc:  # noqa: BLE001 - reported, and the state machine recovers
-            self.get_logger().error(f"{fn.__name__.removeprefix('on_')} failed: "
-                                    f"{_one_line(exc)}")
-            return TransitionCallbackReturn.ERROR
-    return wrapper
+def _transition(step: str):
+    """A transition callback that raises reports the failure (LocalizerNode._report_failure)
+    and returns ERROR (rclpy would turn the exception into ERROR without saying why); the
+    state machine then runs on_error: SUCCESS leads to unconfigured, anything else to
+    finalized."""
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(self, state):
+            try:
+                return fn(self, state)
+            except Exception as exc:  # noqa: BLE001 - reported, and the state machine recovers
+                self._report_failure(step, exc)
+                return TransitionCallbackReturn.ERROR
+        return wrapper
+    return decorate
 
 
 @dataclass
@@ -109,17 +112,17 @@ class LocalizerNode(LifecycleNode):
     parameters (map_path, encoder_path, device, min_inliers, image_height) in `configure`; it
     defaults to acesel_ros.core.localizer.Localizer. Configure failures (bad parameters or
     map: InputError / MapFormatError, or any error loading the engine) fail the transition
-    with a one-line reason in `last_failure` (logged unless `quiet_failures`)."""
+    with a one-line reason in `last_failure` (logged unless `quiet_failures`); so does a
+    transition that raises, which then goes through `on_error`."""
 
     def __init__(self, localizer_factory: Optional[LocalizerFactory] = None, *,
                  node_name: str = "localizer", **node_kwargs):
         super().__init__(node_name, **node_kwargs)
         self._factory = localizer_factory or default_localizer_factory
-        self._log_last: dict[str, float] = {}
-        self._log_suppressed: dict[str, int] = {}
+        self._throttle = LogThrottle()
         self.last_failure = ""
+        self.failed_step = ""  # the transition that last_failure is about
         self.quiet_failures = False
-        self.finalized = False
         self.stats = NodeStats()
         self._requests = RelocalizeRequests()
         self._generation = 0
@@ -157,8 +160,18 @@ class LocalizerNode(LifecycleNode):
     def state(self) -> str:
         return current_state(self)[1]
 
+    @property
+    def finalized(self) -> bool:
+        return self.state == "finalized"
+
+    def _report_failure(self, step: str, exc: BaseException) -> None:
+        """Keep a transition's failure for /diagnostics and log it in one line."""
+        self.last_failure, self.failed_step = _one_line(exc), step
+        if not self.quiet_failures:
+            self.get_logger().error(f"{step} failed: {self.last_failure}")
+
     # ----- lifecycle -----
-    @_transition
+    @_transition("configure")
     def on_configure(self, state) -> TransitionCallbackReturn:
         try:
             cfg = parse_config({s.name: self.get_parameter(s.name).value for s in PARAMS})
@@ -170,9 +183,7 @@ class LocalizerNode(LifecycleNode):
                                       device=cfg.device, min_inliers=solver_min,
                                       image_height=cfg.image_height)
         except Exception as exc:  # noqa: BLE001 - any failure: one line, node stays up
-            self.last_failure = _one_line(exc)
-            if not self.quiet_failures:
-                self.get_logger().error(f"configure failed: {self.last_failure}")
+            self._report_failure("configure", exc)
             return FAILURE
         self.config, self.localizer, self.last_failure = cfg, localizer, ""
         self._output = PoseOutput(cfg.alignment, T_base_cam, cfg.covariance)
@@ -185,7 +196,7 @@ class LocalizerNode(LifecycleNode):
         self.get_logger().info(f"configured: map {cfg.map_path}")
         return SUCCESS
 
-    @_transition
+    @_transition("activate")
     def on_activate(self, state) -> TransitionCallbackReturn:
         cfg = self.config
         self._generation += 1
@@ -194,19 +205,21 @@ class LocalizerNode(LifecycleNode):
         self._camera = self._camera_key = self._camera_error = None
         self._worker = InferenceWorker(self._process, cfg.max_rate_hz, self._on_worker_error)
         self._worker.start()
+        # each kept as soon as made, so that on_error destroys what a failure left behind
+        made = self._subscriptions_made
         if cfg.image_transport == "compressed":
             self._image_topic = self.resolve_topic_name("image") + "/compressed"
-            image = self.create_subscription(CompressedImage, self._image_topic,
-                                             lambda m: self._on_image(m, True),
-                                             qos_profile_sensor_data)
+            made.append(self.create_subscription(CompressedImage, self._image_topic,
+                                                 lambda m: self._on_image(m, True),
+                                                 qos_profile_sensor_data))
         else:
             self._image_topic = self.resolve_topic_name("image")
-            image = self.create_subscription(Image, "image", lambda m: self._on_image(m, False),
-                                             qos_profile_sensor_data)
+            made.append(self.create_subscription(Image, "image",
+                                                 lambda m: self._on_image(m, False),
+                                                 qos_profile_sensor_data))
         self._info_topic = self.resolve_topic_name("camera_info")
-        info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
-                                        qos_profile_sensor_data)
-        self._subscriptions_made = [image, info]
+        made.append(self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
+                                             qos_profile_sensor_data))
         self._active = True
         super().on_activate(state)  # enables the lifecycle publishers
         what = f"{cfg.base_frame} (from camera_to_base)" if cfg.base_frame else "camera"
@@ -226,7 +239,7 @@ class LocalizerNode(LifecycleNode):
             self._worker = None
         self._requests.cancel_all("the node was deactivated before a pose passed the gate")
 
-    @_transition
+    @_transition("deactivate")
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self._stop_activity()
         super().on_deactivate(state)
@@ -240,25 +253,24 @@ class LocalizerNode(LifecycleNode):
         self._release()
         release_memory()
 
-    @_transition
+    @_transition("cleanup")
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         self._free()
         self.get_logger().info("cleaned up: map and model released")
         return SUCCESS
 
-    @_transition
+    @_transition("shutdown")
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         if state.label == "active":
             self._stop_activity()
         self._free()
-        self.finalized = True
         return SUCCESS
 
-    @_transition
+    @_transition("error processing")
     def on_error(self, state) -> TransitionCallbackReturn:
         self._stop_activity()
         self._free()
-        return SUCCESS  # back to unconfigured
+        return SUCCESS  # back to unconfigured (if this raises: finalized)
 
     # ----- parameters -----
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -282,10 +294,10 @@ class LocalizerNode(LifecycleNode):
         cfg = self.config
         if cfg is None or not runtime:
             return SetParametersResult(successful=True)  # configure reads them
-        if runtime.get("publish_initialpose") and not cfg.base_frame:
-            return SetParametersResult(successful=False, reason=(
-                "parameter publish_initialpose needs base_frame (and camera_to_base): "
-                "initialpose carries the robot base's pose, not the camera's"))
+        try:
+            check_initialpose(runtime.get("publish_initialpose", False), cfg.base_frame)
+        except InputError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         cov = {k: (runtime[k] if k in runtime else self.get_parameter(k).value)
                for k in ("covariance_scale", "min_position_std_m", "min_rotation_std_deg")}
         changes = {k: v for k, v in runtime.items() if k in NodeConfig.__dataclass_fields__}
@@ -413,16 +425,10 @@ class LocalizerNode(LifecycleNode):
 
     # ----- reporting -----
     def _warn(self, text: str) -> None:
-        """Log a warning, at most once per LOG_THROTTLE_S for each kind of message."""
-        key = re.sub(r"[-+.\d]+", "#", text)
-        now = time.monotonic()
-        last = self._log_last.get(key)
-        if last is not None and now - last < LOG_THROTTLE_S:
-            self._log_suppressed[key] = self._log_suppressed.get(key, 0) + 1
-            return
-        n = self._log_suppressed.pop(key, 0)
-        self._log_last[key] = now
-        self.get_logger().warning(text + (f" ({n} more since the last report)" if n else ""))
+        """Log a warning, at most once per log_throttle.PERIOD_S for each kind of message."""
+        line = self._throttle.admit(text)
+        if line is not None:
+            self.get_logger().warning(line)
 
     def _reject(self, reason: str) -> None:
         self.stats.rejected(reason)
@@ -432,26 +438,19 @@ class LocalizerNode(LifecycleNode):
         self.stats.error(reason)
         self._warn(reason)
 
-    def _publish_diagnostics(self) -> None:
+    def diagnostics(self) -> DiagnosticArray:
+        """The /diagnostics message for the window since the last one (starts the next)."""
         worker, gate = self._worker, self._gate
-        level, message, values = self.stats.window(worker.dropped if worker else 0)
-        state = self.state
-        if state != "active":
-            level = ERROR if self.last_failure else WARN
-            message = state + (f": configure failed: {self.last_failure}"
-                               if self.last_failure else "")
-        values = [("lifecycle_state", state)] + list(values)
-        if gate is not None:
-            values += [(f"gate_{k}", str(v)) for k, v in gate.counts.items()]
-        name = f"{self.get_fully_qualified_name().lstrip('/')}: localization"
-        map_path = str(self.get_parameter("map_path").value)
-        status = DiagnosticStatus(level=_LEVELS[level], name=name, message=message,
-                                  hardware_id=os.path.basename(map_path))
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [status]
-        self._diag_pub.publish(arr)
+        failure = f"{self.failed_step} failed: {self.last_failure}" if self.last_failure else ""
+        return diagnostic_array(
+            node_name=self.get_fully_qualified_name(),
+            map_path=str(self.get_parameter("map_path").value), state=self.state,
+            failure=failure, window=self.stats.window(worker.dropped if worker else 0),
+            gate_counts=gate.counts if gate is not None else None,
+            stamp=self.get_clock().now().to_msg())
+
+    def _publish_diagnostics(self) -> None:
+        self._diag_pub.publish(self.diagnostics())
 
     def close(self) -> None:
         """Stop the worker (waits up to 2 s for a localization in progress) and answer any
@@ -466,99 +465,10 @@ class LocalizerNode(LifecycleNode):
         return super().destroy_node()
 
 
-USAGE = f"""usage: {PROG} [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]
-       ros2 run acesel_ros localizer --ros-args -p map_path:=MAP.acesel
-
-Localizes camera images against an acesel map and publishes the poses (see docs/ros_node.md).
-A managed (lifecycle) node; autostart:=false leaves it unconfigured for a lifecycle manager.
-Subscribes: image (sensor_msgs/Image), camera_info (sensor_msgs/CameraInfo).
-Publishes: pose (PoseStamped), pose_with_covariance (PoseWithCovarianceStamped),
-initialpose (PoseWithCovarianceStamped, on ~/relocalize), /diagnostics.
-Services: ~/relocalize (std_srvs/Trigger), the lifecycle services (~/change_state, ...).
-Parameters (defaults as in config/localizer.yaml):
-""" + "\n".join(f"  {s.name} (default {s.default!r}): {s.description}" for s in PARAMS)
-
-
-def run(argv=None, localizer_factory: Optional[LocalizerFactory] = None) -> int:
-    """Run the node until SIGINT/SIGTERM or the lifecycle `shutdown` transition. argv excludes
-    the program name (None: sys.argv[1:]). Returns the exit status: 0 clean shutdown, 2 bad
-    parameters or map when autostart's configure fails (with autostart false, a failed
-    configure is a FAILED transition and the node stays up, unconfigured)."""
-    args = [PROG] + list(sys.argv[1:] if argv is None else argv)
-    try:
-        user_args = rclpy.utilities.remove_ros_args(args)[1:]
-    except Exception as exc:  # noqa: BLE001 - malformed --ros-args
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    if user_args and user_args[0] in ("-h", "--help"):
-        print(USAGE)
-        return 0
-    if user_args:
-        print(f"{PROG}: error: unexpected arguments {' '.join(user_args)} "
-              "(parameters go after --ros-args as -p NAME:=VALUE)", file=sys.stderr)
-        return 2
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # noqa: BLE001 - e.g. a bad ROS argument
-        print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = LocalizerNode(localizer_factory)
-        try:
-            autostart = check_value("autostart", node.get_parameter("autostart").value)
-        except InputError as exc:
-            print(f"{PROG}: error: {exc}", file=sys.stderr)
-            return 2
-        if autostart:
-            reason = _autostart(node)
-            if reason:
-                print(f"{PROG}: error: {reason}", file=sys.stderr)
-                return 2
-        else:
-            node.get_logger().info("unconfigured, waiting for a lifecycle manager "
-                                   "(autostart is false)")
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        while rclpy.ok() and not node.finalized:
-            executor.spin_once(timeout_sec=0.2)
-        executor.shutdown(timeout_sec=2.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-def _autostart(node: LocalizerNode) -> Optional[str]:
-    """configure + activate; the one-line reason if either fails (None when active). The
-    reason is returned, not logged, so that the caller's error line is the only one."""
-    node.quiet_failures = True
-    try:
-        if node.trigger_configure() != SUCCESS:
-            return node.last_failure or "configure failed"
-    finally:
-        node.quiet_failures = False
-    if node.trigger_activate() != SUCCESS:
-        return node.last_failure or "activate failed"
-    return None
-
-
 def main(argv=None) -> int:
-    """Console script `acesel-localizer` / `ros2 run acesel_ros localizer`.
-
-    Run as a program (argv None), the process ends right after the clean shutdown, without
-    the interpreter's teardown: by then the node is destroyed and ROS is shut down, and
-    tearing torch down alone can take several seconds on a busy machine, which would break
-    "SIGINT -> exit within 5 s"."""
-    rc = run(argv)
-    if argv is None and "torch" in sys.modules:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(rc)
-    return rc
+    """Console script `acesel-localizer` / `ros2 run acesel_ros localizer`: this node in the
+    process of ros/process.py."""
+    return process.main(LocalizerNode, argv)
 
 
 if __name__ == "__main__":

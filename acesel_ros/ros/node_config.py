@@ -175,6 +175,14 @@ def check_runtime(name: str, value) -> Any:
     return spec.check(name, value)
 
 
+def check_initialpose(publish_initialpose: bool, base_frame: str) -> None:
+    """publish_initialpose needs base_frame: raises InputError (one line) otherwise. Checked
+    by `configure` and, while configured, when publish_initialpose is set at run time."""
+    if publish_initialpose and not base_frame:
+        raise InputError("parameter publish_initialpose needs base_frame (and camera_to_base):"
+                         " initialpose carries the robot base's pose, not the camera's")
+
+
 def covariance_policy(values: Mapping[str, Any]) -> CovariancePolicy:
     return CovariancePolicy(values["covariance_scale"], values["min_position_std_m"],
                             values["min_rotation_std_deg"])
@@ -192,9 +200,7 @@ def parse_config(values: Mapping[str, Any]) -> NodeConfig:
                          "(--ros-args -p map_path:=/path/to/scene.acesel)")
     if not v["map_frame"]:
         raise InputError("parameter map_frame must not be empty")
-    if v["publish_initialpose"] and not v["base_frame"]:
-        raise InputError("parameter publish_initialpose needs base_frame (and camera_to_base):"
-                         " initialpose carries the robot base's pose, not the camera's")
+    check_initialpose(v["publish_initialpose"], v["base_frame"])
     if v["gate_min_inliers"] > v["min_inliers"]:
         raise InputError(f"parameter gate_min_inliers ({v['gate_min_inliers']}) must not "
                          f"exceed min_inliers ({v['min_inliers']})")

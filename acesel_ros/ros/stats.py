@@ -5,8 +5,17 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 OK, WARN, ERROR = 0, 1, 2  # same values as diagnostic_msgs/DiagnosticStatus levels
+
+
+class WindowReport(NamedTuple):
+    """One diagnostics window: a level (OK, WARN, ERROR), a one-line message and the
+    key/value pairs."""
+    level: int
+    message: str
+    values: list[tuple[str, str]]
 
 
 @dataclass
@@ -64,8 +73,8 @@ class NodeStats:
             self._add("published")
             self._win.latency_ms.append(float(latency_ms))
 
-    def window(self, dropped_total: int) -> tuple[int, str, list[tuple[str, str]]]:
-        """(level, message, key/value pairs) for the time since the last call; resets it."""
+    def window(self, dropped_total: int) -> WindowReport:
+        """The window since the last call; starts the next one."""
         with self._lock:
             now = self._clock()
             dt = max(now - self._win_start, 1e-6)
@@ -106,4 +115,4 @@ class NodeStats:
             level, msg = WARN, f"not confident (last {inliers} inliers)"
         else:
             level, msg = OK, "waiting for the first result"
-        return level, msg, values
+        return WindowReport(level, msg, values)
