@@ -8,7 +8,7 @@ import pytest
 from acesel_ros.core.geometry import invert, pose_error
 from bag_fixtures import IMG, INFO, TFM, BagWriter, OPTICAL_IN_LINK, T0_NS, axis_angle
 
-trainer = pytest.importorskip("acesel_ros.core.trainer")
+from acesel_ros.core import trainer
 from acesel_ros.core.config import preset  # noqa: E402
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402

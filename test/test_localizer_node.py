@@ -235,6 +235,20 @@ def _product_node(tmp_path, *args):
                           text=True, timeout=60)
 
 
+def test_console_entry_main_answers_help_and_refuses_stray_arguments(capsys):
+    """setup.py's acesel-localizer / localizer entry point, called as the console script
+    would (argv given: no early exit)."""
+    from acesel_ros.ros.localizer_node import main
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: acesel-localizer [--ros-args")
+    assert all(f"  {name} (default " in out for name in defaults())
+    assert main(["stray", "--ros-args", "-p", "map_path:=m.acesel"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("acesel-localizer: error: unexpected arguments stray (parameters go after "
+                   "--ros-args as -p NAME:=VALUE)")
+
+
 def test_missing_map_path_or_file_is_one_line_and_exit_2(tmp_path):
     r = _product_node(tmp_path)
     assert r.returncode == 2

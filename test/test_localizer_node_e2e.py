@@ -11,19 +11,16 @@ import time
 import numpy as np
 import pytest
 
+from acesel_lab.scenes.synthetic import generate_scene
+from acesel_ros.core import trainer
+from acesel_ros.core.encoder import DEFAULT_WEIGHTS
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.io.pose import pose_to_matrix
 from acesel_ros.io.stamp import stamp_to_ns
 
 from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, image_msg, node_env,
                          stamp, unique_namespace)
-
-trainer = pytest.importorskip("acesel_ros.core.trainer")
-pytest.importorskip("acesel_ros.core.localizer")
-from acesel_ros.core.config import preset  # noqa: E402
-from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
-from acesel_ros.core.geometry import pose_error  # noqa: E402
-from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
-from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 from tiny_config import tiny_preset
 
 # a random encoder does not localize (metres off), so this needs the shipped one

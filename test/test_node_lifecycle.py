@@ -1,21 +1,35 @@
 """The localizer as a managed node, driven over DDS from this process with
 lifecycle_msgs/srv/ChangeState and GetState (what nav2_lifecycle_manager does). The node runs
 in a subprocess (test/fake_localizer_node.py: the product node with a fake engine), with
-autostart false, and stays up through failed and refused transitions."""
+autostart false, and stays up through failed and refused transitions.
+
+What DDS cannot show (the model being released, a transition that raises and the error
+processing after it) is checked on a node in this process, driven by its trigger_* calls."""
 from __future__ import annotations
 
 import contextlib
+import gc
 import subprocess
 import sys
 import time
+import weakref
 
 import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
 
 from acesel_ros.io.stamp import stamp_to_ns
+from acesel_ros.ros.localizer_node import LocalizerNode
 
-from fake_localizer_node import FAKE_MAP_MAGIC
-from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, grey, image_msg,
+from fake_localizer_node import FAKE_MAP_MAGIC, FakeLocalizer
+from ros_harness import (DOMAIN_ID, ROOT, Client, NodeProcess, camera_info_msg, grey, image_msg,
                          launch_fake_node, node_env, stamp, unique_namespace, wait_until)
+
+SUCCESS, ERROR = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.ERROR
 
 K = np.array([[50.0, 0, 32.0], [0, 50.0, 24.0], [0, 0, 1]])
 W, H = 64, 48
@@ -91,7 +105,8 @@ def test_failed_configure_on_a_bad_map_then_configure_after_fixing_map_path(tmp_
             time.sleep(0.1)
         time.sleep(0.5)
         assert len(client.stamps_ns()) == n
-        # cleanup frees, then the same node configures and activates again
+        # cleanup (that it releases the model: test_cleanup_releases_the_model), then the same
+        # node configures and activates again
         assert client.change_state(node, "cleanup") is True
         assert client.lifecycle_state(node) == "unconfigured"
         assert proc.wait_log("cleaned up: map and model released", 5)
@@ -195,3 +210,116 @@ def test_malformed_map_alignment_fails_configure_and_the_node_keeps_running(tmp_
         with client.lock:
             assert client.poses[-1].pose.position.x == 1.0 + 5.0  # shifted by 1 m in x
         assert proc.proc.poll() is None and "Traceback" not in proc.log
+
+
+# ----- in this process -----
+class RecordingLogger:
+    def __init__(self):
+        self.lines: list[tuple[str, str]] = []
+
+    def __getattr__(self, level):
+        return lambda text: self.lines.append((level, text))
+
+    def at(self, level: str) -> list[str]:
+        return [text for lvl, text in self.lines if lvl == level]
+
+
+@pytest.fixture
+def local_node(monkeypatch):
+    """(node, log): a LocalizerNode with the fake engine in its own Context, not spun; what
+    it logs is recorded."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = LocalizerNode(FakeLocalizer, context=ctx, namespace=unique_namespace(),
+                         parameter_overrides=[Parameter("map_path", value="unused.acesel"),
+                                              Parameter("max_rate_hz", value=0.0)])
+    log = RecordingLogger()
+    monkeypatch.setattr(node, "get_logger", lambda: log)
+    try:
+        yield node, log
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def topics(entities) -> set[str]:
+    return {e.topic_name.rsplit("/", 1)[-1] for e in entities}
+
+
+def test_cleanup_releases_the_model(local_node):
+    node, log = local_node
+    assert node.trigger_configure() == SUCCESS, node.last_failure
+    model = weakref.ref(node.localizer)
+    assert isinstance(model(), FakeLocalizer)
+    assert node.trigger_activate() == SUCCESS
+    assert node.trigger_deactivate() == SUCCESS
+    assert model() is not None  # deactivate keeps it
+    assert node.trigger_cleanup() == SUCCESS
+    gc.collect()
+    assert model() is None, gc.get_referrers(model())
+    assert node.state == "unconfigured" and node.config is None
+    assert not topics(node.publishers) & {"pose", "pose_with_covariance", "initialpose"}
+    # a new configure loads a new model
+    assert node.trigger_configure() == SUCCESS
+    assert isinstance(node.localizer, FakeLocalizer)
+
+
+def test_a_transition_that_raises_goes_through_on_error_to_unconfigured(local_node,
+                                                                         monkeypatch):
+    node, log = local_node
+    assert node.trigger_configure() == SUCCESS, node.last_failure
+    model = weakref.ref(node.localizer)
+    subscribe = node.create_subscription
+    made, workers = [], []
+
+    def second_fails(*args, **kwargs):  # the image subscription works, camera_info raises
+        workers.append(node._worker)
+        if made:
+            raise RuntimeError("no more\n subscriptions")
+        made.append(subscribe(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(node, "create_subscription", second_fails)
+    assert node.trigger_activate() == ERROR
+    # on_error returned SUCCESS: unconfigured, with everything configure and activate made gone
+    assert node.state == "unconfigured" and not node.finalized
+    assert len(made) == 1 and list(node.subscriptions) == []
+    assert workers and not workers[0]._thread.is_alive()
+    assert node.localizer is None and node.config is None
+    gc.collect()
+    assert model() is None
+    assert not topics(node.publishers) & {"pose", "pose_with_covariance", "initialpose"}
+    assert log.at("error") == ["activate failed: RuntimeError: no more subscriptions"]
+    status = node.diagnostics().status[0]
+    assert status.level == DiagnosticStatus.ERROR
+    assert status.message == "unconfigured: activate failed: RuntimeError: no more subscriptions"
+    # the node recovers: configure and activate again
+    monkeypatch.setattr(node, "create_subscription", subscribe)
+    assert node.trigger_configure() == SUCCESS and node.trigger_activate() == SUCCESS
+    assert node.state == "active" and topics(node.subscriptions) == {"image", "camera_info"}
+    assert node.diagnostics().status[0].level != DiagnosticStatus.ERROR
+
+
+def test_error_processing_that_fails_finalizes_the_node(local_node, monkeypatch):
+    node, log = local_node
+    assert node.trigger_configure() == SUCCESS, node.last_failure
+    workers = []
+
+    def fails(*args, **kwargs):
+        workers.append(node._worker)
+        raise RuntimeError("activation broke")
+
+    def cannot_destroy(pub):
+        raise RuntimeError("publisher stuck")
+
+    monkeypatch.setattr(node, "create_subscription", fails)
+    monkeypatch.setattr(node, "destroy_lifecycle_publisher", cannot_destroy)
+    assert node.trigger_activate() == ERROR
+    # on_error raised (ERROR): finalized, which ends the process (ros/process.py)
+    assert node.state == "finalized" and node.finalized
+    assert workers and not workers[0]._thread.is_alive()  # stopped before the failing part
+    assert log.at("error") == ["activate failed: RuntimeError: activation broke",
+                               "error processing failed: RuntimeError: publisher stuck"]
+    status = node.diagnostics().status[0]
+    assert status.level == DiagnosticStatus.ERROR and status.message == (
+        "finalized: error processing failed: RuntimeError: publisher stuck")

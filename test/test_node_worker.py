@@ -1,4 +1,5 @@
-"""The node's pure parts: mailbox + worker thread, statistics, parameter validation."""
+"""The node's pure parts: mailbox + worker thread, statistics and the /diagnostics message
+made of them, log throttling, parameter validation."""
 from __future__ import annotations
 
 import threading
@@ -6,10 +7,15 @@ import time
 
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from acesel_ros.core.errors import InputError
-from acesel_ros.ros.node_config import PARAMS, check_runtime, defaults, parse_config
-from acesel_ros.ros.stats import ERROR, OK, WARN, NodeStats
+from acesel_ros.ros.diagnostics import diagnostic_array
+from acesel_ros.ros.log_throttle import LogThrottle
+from acesel_ros.ros.node_config import (PARAMS, check_initialpose, check_runtime, defaults,
+                                        parse_config)
+from acesel_ros.ros.stats import ERROR, OK, WARN, NodeStats, WindowReport
 from acesel_ros.ros.worker import InferenceWorker, LatestSlot
 
 
@@ -173,6 +179,61 @@ def test_initialpose_needs_base_frame():
     assert "\n" not in str(e.value)
     cfg = parse_config({"map_path": "m", "publish_initialpose": True, "base_frame": "base"})
     assert cfg.publish_initialpose and cfg.base_frame == "base"
+    # the one check, also what the running node asks when the parameter is set
+    with pytest.raises(InputError, match="publish_initialpose needs base_frame"):
+        check_initialpose(True, "")
+    check_initialpose(True, "base")
+    check_initialpose(False, "")
+
+
+def test_log_throttle_one_line_per_kind_per_period_counting_the_rest():
+    c = Clock()
+    throttle = LogThrottle(5.0, clock=c)
+    first = "dropping image: 12 bytes, want 30"
+    assert throttle.admit(first) == first
+    c.t += 1
+    assert throttle.admit("dropping image: 14 bytes, want 30") is None  # same kind, numbers aside
+    assert throttle.admit("no camera_info received yet") == "no camera_info received yet"
+    c.t += 3.9
+    assert throttle.admit("dropping image: 9 bytes, want -1.5") is None
+    c.t += 0.1  # 5 s after the first
+    assert throttle.admit("dropping image: 1 bytes, want 30") == \
+        "dropping image: 1 bytes, want 30 (2 more since the last report)"
+    c.t += 5
+    assert throttle.admit("dropping image: 1 bytes, want 30") == "dropping image: 1 bytes, want 30"
+
+
+def test_diagnostics_message_from_window_state_and_failure():
+    window = WindowReport(OK, "localized 3 image(s), last 150 inliers", [("last_inliers", "150")])
+    stamp = Time(sec=12, nanosec=34)
+    arr = diagnostic_array(node_name="/ns/localizer", map_path="/maps/scene.acesel",
+                           state="active", failure="", window=window,
+                           gate_counts={"accepted": 3, "held": 1}, stamp=stamp)
+    assert arr.header.stamp == stamp and len(arr.status) == 1
+    st = arr.status[0]
+    assert (st.level, st.name, st.message, st.hardware_id) == (
+        DiagnosticStatus.OK, "ns/localizer: localization",
+        "localized 3 image(s), last 150 inliers", "scene.acesel")
+    assert [(kv.key, kv.value) for kv in st.values] == [
+        ("lifecycle_state", "active"), ("last_inliers", "150"), ("gate_accepted", "3"),
+        ("gate_held", "1")]
+    # not active: the state, at WARN; with a failure, the failure at ERROR
+    st = diagnostic_array(node_name="/localizer", map_path="", state="inactive", failure="",
+                          window=window, gate_counts=None, stamp=stamp).status[0]
+    assert (st.level, st.message) == (DiagnosticStatus.WARN, "inactive")
+    assert [kv.key for kv in st.values] == ["lifecycle_state", "last_inliers"]
+    st = diagnostic_array(node_name="/localizer", map_path="m", state="unconfigured",
+                          failure="configure failed: parameter map_path is required",
+                          window=window, gate_counts=None, stamp=stamp).status[0]
+    assert (st.level, st.message) == (
+        DiagnosticStatus.ERROR, "unconfigured: configure failed: parameter map_path is required")
+    # active with a failure behind it: the window speaks
+    st = diagnostic_array(node_name="/localizer", map_path="m", state="active",
+                          failure="configure failed: x",
+                          window=WindowReport(ERROR, "localizer failed on 1 image(s): boom", []),
+                          gate_counts=None, stamp=stamp).status[0]
+    assert (st.level, st.message) == (DiagnosticStatus.ERROR,
+                                      "localizer failed on 1 image(s): boom")
 
 
 def test_new_parameters_parse_into_typed_records():
