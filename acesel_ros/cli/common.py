@@ -37,18 +37,23 @@ def add_common(parser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def settings(args) -> dict:
-    """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false).
-    FIELD is a MappingConfig field, except the nested sampling/loss settings and those with a
-    flag of their own (seed, heads, device, use_depth: --no-depth); `sampling.FIELD` and
-    `loss.FIELD` set a field of the nested SamplingConfig / LossConfig (not `sampling.strategy`,
-    which has its own flag) and come back as a nested dict: {"sampling": {FIELD: VALUE}}."""
+def set_fields() -> list[str]:
+    """The fields `--set` accepts, in the config's order: MappingConfig's, except the nested
+    sampling/loss settings and those with a flag of their own (seed, heads, device, use_depth:
+    --no-depth), then `sampling.FIELD` (not `sampling.strategy`: --sampling) and `loss.FIELD`."""
     from ..core.config import LossConfig, MappingConfig, SamplingConfig
 
-    known = set(MappingConfig.__dataclass_fields__) - {"sampling", "loss", "seed", "heads", "device",
-                                                       "use_depth"}
-    known |= {f"sampling.{f}" for f in SamplingConfig.__dataclass_fields__ if f != "strategy"}
-    known |= {f"loss.{f}" for f in LossConfig.__dataclass_fields__}
+    own_flag = {"sampling", "loss", "seed", "heads", "device", "use_depth"}
+    return ([f for f in MappingConfig.__dataclass_fields__ if f not in own_flag]
+            + [f"sampling.{f}" for f in SamplingConfig.__dataclass_fields__ if f != "strategy"]
+            + [f"loss.{f}" for f in LossConfig.__dataclass_fields__])
+
+
+def settings(args) -> dict:
+    """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false),
+    FIELD one of `set_fields()`; `sampling.FIELD` and `loss.FIELD` set a field of the nested
+    SamplingConfig / LossConfig and come back as a nested dict: {"sampling": {FIELD: VALUE}}."""
+    known = set(set_fields())
     out: dict = {}
     for item in getattr(args, "set", None) or []:
         key, sep, text = item.partition("=")

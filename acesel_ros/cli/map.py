@@ -25,9 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESET_NAMES), default=DEFAULT_PRESET,
                    help=f"mapping schedule (default {DEFAULT_PRESET}: {AUTO_CHOICE[True]} where the input has "
-                        f"depth, {AUTO_CHOICE[False]} where it has none; budget: within --minutes (5.5 by "
-                        "default) sized to this machine, about 4x faster than cpu_wide; cpu_wide: the best "
-                        "fixed schedule on a CPU; cpu: about 3.5x faster, less accurate; paper: ACE's, for a GPU)")
+                        f"depth, {AUTO_CHOICE[False]} where it has none; budget: within --minutes, sized to "
+                        "this machine, with a scene memory; cpu_wide: the most accurate fixed schedule on a "
+                        "CPU; cpu: a quicker, less accurate one; paper: ACE's, for a GPU; compared in "
+                        "docs/benchmarks.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60; nested fields as "

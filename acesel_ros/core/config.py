@@ -1,35 +1,32 @@
 """Mapping configuration as small dataclasses, and the presets, all in one place.
 
-Presets, each a point on the mapping-time / accuracy curve (docs/benchmarks.md):
-- `auto` (DEFAULT_PRESET, what `acesel-map` uses): `budget` where the input has depth, `cpu_wide`
-  where it has none (`auto_preset`). With depth, `budget` mapped an 80-frame room in 24 % of
-  `cpu_wide`'s time and beat it on all four generated scene families (on a 100 m street 100 %
-  of queries within 5 cm against none localized); without depth it is 4-5x faster
-  than `cpu_wide` but behind on the forward-facing fern (17 % against 67 % within 2 % of the
-  camera spread over three folds), so an RGB-only input keeps `cpu_wide`'s schedule
-  (docs/benchmarks.md, "Side by side", "fern over five folds", "The default: `auto`").
-- `budget`: maps within a wall-clock budget (`minutes`, 5.5) instead of a fixed schedule: 45 %
-  of the time left after the attention warm-up fills the buffer, the rest trains a 256-wide
-  head on whitened features with batch 2048 for as many iterations as fit in the rest
-  (docs/method.md, "Head training under a time budget"), and the map keeps a scene memory of
-  50 000 buffer rows (docs/method.md, "Scene memory"). On the real RGB-only fox capture it is
-  ahead of `cpu_wide` within 1 % of the camera spread and level within 2 %, on fern behind; its
-  queries take about 30-190 ms longer.
-- `cpu_wide`: the best map from a fixed schedule on a CPU: a 1.2 M-feature buffer and 2700
-  iterations of the paper's 512-wide head (a 3.2 MB map).
-- `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): the 256-wide head on a third
-  of the buffer for a third of the iterations; maps a ~150-image scene in about 5 minutes.
-- `paper`: ACE's published setting (8 M buffer, 16 epochs of batch 5120), for a GPU.
+Presets, by purpose (how they compare in time and accuracy: docs/benchmarks.md, "Side by
+side" and "The default: `auto`"):
+- `auto` (DEFAULT_PRESET, what `acesel-map` uses): not a table of its own but the preset for
+  the input at hand (`resolve_preset`): `budget` where the input has depth, `cpu_wide` where
+  it has none.
+- `budget`: maps within a wall-clock budget (`minutes`) instead of a fixed schedule: a share
+  of the time left after the attention warm-up fills the buffer, and the rest trains a head on
+  whitened features for as many iterations as fit on this machine (docs/method.md, "Head
+  training under a time budget"); the map keeps a scene memory (docs/method.md, "Scene memory").
+- `cpu_wide`: the most accurate fixed schedule on a CPU: the paper's 512-wide head on a large
+  buffer.
+- `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): a quicker fixed schedule,
+  a 256-wide head on a smaller buffer for fewer iterations.
+- `paper`: ACE's published setting, for a GPU.
 
 Two limits size the head's schedule, with different roles: `max_iterations` is the schedule
 itself (the CPU presets train a fixed count), and `epochs` caps the passes over the buffer
 actually filled, so a small scene's buffer is not trained on for ever; with `max_iterations` 0
 the schedule is `epochs` passes (the paper's and the budget's way).
-Values are checked here; a bad one raises `ConfigError` naming its field.
+
+Each field's meaning is the string below it. Values are checked here (`BOUNDS`); a bad one
+raises `ConfigError` naming its field.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Optional
 
 from .errors import ConfigError
 
@@ -39,62 +36,96 @@ STRATEGIES = ("random", "attention", "edge", "attention_edge")
 @dataclass
 class SamplingConfig:
     strategy: str = "attention_edge"
-    sigma: float = 0.3  # keep the top sigma of feature cells by attention score
-    gamma_px: float = 7.0  # widen the attention ∩ edge mask by this radius (pixels)
+    """which cells of an image enter the buffer: one of STRATEGIES (attention_edge: the paper's)"""
+    sigma: float = 0.3
+    """share of an image's feature cells kept by attention score (the top sigma)"""
+    gamma_px: float = 7.0
+    """radius (pixels) by which the attention ∩ edge mask is widened"""
     canny_low: float = 50.0
+    """lower hysteresis threshold of the Canny edges"""
     canny_high: float = 150.0
-    # share of each image's buffer samples drawn uniformly from the valid cells the strategy
-    # leaves out (0 = the strategy alone, the paper's setting); see docs/method.md
+    """upper hysteresis threshold of the Canny edges"""
     random_share: float = 0.0
+    """share of each image's buffer samples drawn uniformly from the valid cells the strategy
+    leaves out (0 = the strategy alone, the paper's setting); see docs/method.md"""
 
 
 @dataclass
 class LossConfig:
-    tau_max: float = 50.0  # soft clamp tau(t) = sqrt(1 - t^2) * tau_max + tau_min (px)
+    tau_max: float = 50.0
+    """soft clamp tau(t) = sqrt(1 - t^2) * tau_max + tau_min (pixels): its start above tau_min"""
     tau_min: float = 1.0
+    """the soft clamp at the end of training (pixels)"""
     hard_clamp_px: float = 1000.0
+    """a prediction reprojecting further than this (pixels) is invalid"""
     depth_min: float = 0.1
+    """a prediction nearer to the camera than this (metres) is invalid"""
     depth_max: float = 1000.0
-    invalid_depth: float = 10.0  # invalid predictions are pulled to this depth on the ray
-    depth_weight: float = 10.0  # weight of the 3-D loss (metres) where depth is known
+    """a prediction further from the camera than this (metres) is invalid"""
+    invalid_depth: float = 10.0
+    """an invalid prediction is pulled to this depth on its pixel's ray (metres)"""
+    depth_weight: float = 10.0
+    """weight of the 3-D loss (metres) where depth is known"""
 
 
 @dataclass
 class MappingConfig:
     image_height: int = 480
+    """height (pixels) the images are resized to, for mapping and, by default, for queries"""
     buffer_size: int = 8_000_000
+    """most features the buffer holds"""
     samples_per_image: int = 1024
+    """most features sampled from an image on each pass over the images"""
     batch_size: int = 5120
+    """features per head training iteration"""
     epochs: float = 16.0
-    max_iterations: int = 0  # 0 = as many as epochs * buffer / batch
+    """most passes over the buffer the head's schedule spans"""
+    max_iterations: int = 0
+    """head training iterations (0 = as many as epochs * buffer / batch)"""
     lr_min: float = 5e-4
+    """learning rate at the start and end of the one-cycle schedule"""
     lr_max: float = 5e-3
+    """learning rate at the one-cycle schedule's peak"""
     aug_scale: tuple[float, float] = (2 / 3, 3 / 2)
+    """range of the random scale of each buffer image (augmentation)"""
     aug_rotation_deg: float = 15.0
+    """largest random in-plane rotation of each buffer image (degrees)"""
     head_width: int = 512
+    """width of the regression head's layers"""
     head_blocks: int = 1
-    # train the head on PCA-whitened features projected to this many dimensions, folded back
-    # into the first layer afterwards (0 = raw features); see core/whitening.py
+    """residual blocks of the regression head"""
     whiten_dims: int = 0
-    use_depth: bool = True  # add the 3-D loss when the input carries depth
-    attention_iterations: int = 200  # joint warm-up of attention + a throw-away head
-    attention_images: int = 2  # whole feature maps per warm-up step
+    """train the head on PCA-whitened features projected to this many dimensions, folded back
+    into its first layer afterwards (0 = raw features); see core/whitening.py"""
+    use_depth: bool = True
+    """add the 3-D loss where the input carries depth"""
+    attention_iterations: int = 200
+    """iterations of the joint warm-up of the attention network and a throw-away head"""
+    attention_images: int = 2
+    """whole feature maps per warm-up iteration"""
     attention_entropy: float = 0.05
-    # wall-clock budget of the whole mapping run (0 = none: the buffer and iterations above).
-    # With one, the buffer fills for `fill_share` of the time left after the attention warm-up
-    # (at most `buffer_size`), and the head trains for what then remains, as many iterations as
-    # fit on this machine (at most `epochs` passes over the buffer)
+    """weight of the attention's entropy in the warm-up loss"""
     minutes: float = 0.0
+    """wall-clock budget of the whole run, in minutes (0 = none: the buffer and iterations
+    above); with one, the head trains for what the fill leaves, as many iterations as fit on
+    this machine (at most `epochs` passes over the buffer)"""
     fill_share: float = 0.3
-    # and it stops earlier once the head could no longer pass over the buffer this many times
+    """under a budget, the share of the time left after the attention warm-up that the buffer
+    fills for (at most `buffer_size`)"""
     min_epochs: float = 12.0
+    """under a budget, the fill stops earlier once the head could no longer pass over the
+    buffer this many times in the time left"""
     heads: int = 1
-    # a scene memory (core/scene_memory.py) of this many buffer rows kept with their scene
-    # coordinates, searched at localization as one more head (0 = none); keys of memory_dims
+    """heads of the map, one per k-means region of the camera positions"""
     memory_rows: int = 0
+    """buffer rows kept with their scene coordinates as a scene memory (core/scene_memory.py),
+    searched at localization as one more head (0 = none)"""
     memory_dims: int = 64
+    """dimensions of the scene memory's keys"""
     seed: int = 0
+    """seed of every random draw of the run"""
     device: str = "auto"
+    """where to train: auto, cpu or cuda"""
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     loss: LossConfig = field(default_factory=LossConfig)
 
@@ -122,14 +153,61 @@ QUICK_PRESET = "cpu"  # the demo and the quick benchmark comparisons
 PRESET_NAMES = (AUTO_PRESET, *PRESETS)  # what --preset accepts
 
 
-def auto_preset(with_depth: bool) -> str:
-    """The preset `auto` stands for: `budget` for an input with depth, `cpu_wide` for one without."""
-    return AUTO_CHOICE[bool(with_depth)]
-
-
 def resolve_preset(name: str, with_depth: bool) -> str:
-    """`name`, or for `auto` the preset it stands for on an input with or without depth."""
-    return auto_preset(with_depth) if name == AUTO_PRESET else name
+    """`name`, or for `auto` the preset it stands for: `budget` for an input with depth,
+    `cpu_wide` for one without (AUTO_CHOICE)."""
+    return AUTO_CHOICE[bool(with_depth)] if name == AUTO_PRESET else name
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A field's valid range: above `lo` and below `hi` (None: no such limit), each end included
+    unless open; `zero` says what 0 means where 0 turns the field's feature off."""
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_open: bool = False
+    hi_open: bool = False
+    zero: str = ""
+
+    def holds(self, v) -> bool:
+        return ((self.lo is None or (v > self.lo if self.lo_open else v >= self.lo))
+                and (self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)))
+
+    def text(self) -> str:
+        """The range in words: "lie in (0, 1)", "be at least 0 (0 = off)", "be above 0"."""
+        if self.hi is not None:
+            words = f"lie in {'(' if self.lo_open else '['}{self.lo}, {self.hi}{')' if self.hi_open else ']'}"
+        else:
+            words = f"be above {self.lo}" if self.lo_open else f"be at least {self.lo}"
+        return words + (f" ({self.zero})" if self.zero else "")
+
+
+# the sizes a map file may record (core/mapcheck.py refuses a map with others): inclusive bounds
+IMAGE_HEIGHT = (32, 4096)
+HEAD_WIDTH = (8, 4096)
+HEAD_BLOCKS = (0, 16)
+
+BOUNDS = {  # the checked fields, in the order `preset` checks them
+    "sampling.random_share": Bound(0, 1, hi_open=True),
+    "minutes": Bound(0, zero="0 = no time budget"),
+    "fill_share": Bound(0, 1, lo_open=True, hi_open=True),
+    "min_epochs": Bound(0, lo_open=True),
+    "whiten_dims": Bound(0, 512, zero="0 = off"),  # at most the encoder's 512 channels
+    "memory_rows": Bound(0, zero="0 = no memory"),
+    "memory_dims": Bound(1, 512),
+    "heads": Bound(1),
+    "image_height": Bound(*IMAGE_HEIGHT),  # a run refused here would write a map no loader takes
+    "head_width": Bound(*HEAD_WIDTH),
+    "head_blocks": Bound(*HEAD_BLOCKS),
+}
+
+
+def field_value(cfg: MappingConfig, name: str):
+    """The value of field `name` of `cfg`; `sampling.X` / `loss.X` name nested fields."""
+    value = cfg
+    for part in name.split("."):
+        value = getattr(value, part)
+    return value
 
 
 def preset(name: str, **overrides) -> MappingConfig:
@@ -156,20 +234,8 @@ def preset(name: str, **overrides) -> MappingConfig:
     if cfg.sampling.strategy not in STRATEGIES:
         raise ConfigError("sampling.strategy", f"unknown strategy {cfg.sampling.strategy!r} "
                           f"(choose from {', '.join(STRATEGIES)})")
-    if not 0.0 <= cfg.sampling.random_share < 1.0:
-        raise ConfigError("sampling.random_share", f"must lie in [0, 1), got {cfg.sampling.random_share}")
-    if cfg.minutes < 0:
-        raise ConfigError("minutes", f"must be at least 0 (0 = no time budget), got {cfg.minutes}")
-    if not 0.0 < cfg.fill_share < 1.0:
-        raise ConfigError("fill_share", f"must lie in (0, 1), got {cfg.fill_share}")
-    if cfg.min_epochs <= 0:
-        raise ConfigError("min_epochs", f"must be above 0, got {cfg.min_epochs}")
-    if cfg.whiten_dims < 0:
-        raise ConfigError("whiten_dims", f"must be at least 0 (0 = off), got {cfg.whiten_dims}")
-    if cfg.memory_rows < 0:
-        raise ConfigError("memory_rows", f"must be at least 0 (0 = no memory), got {cfg.memory_rows}")
-    if not 1 <= cfg.memory_dims <= 512:
-        raise ConfigError("memory_dims", f"must lie in [1, 512], got {cfg.memory_dims}")
-    if cfg.heads < 1:
-        raise ConfigError("heads", f"must be at least 1, got {cfg.heads}")
+    for key, bound in BOUNDS.items():
+        value = field_value(cfg, key)
+        if not bound.holds(value):
+            raise ConfigError(key, f"must {bound.text()}, got {value}")
     return cfg
