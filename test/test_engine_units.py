@@ -308,7 +308,7 @@ def test_overlay_frames_span_plain_to_textured():
     from types import SimpleNamespace
 
     from acesel_ros.core.config import preset
-    from acesel_ros.core.trainer import overlay_frames
+    from acesel_ros.core.plots import overlay_frames
 
     rng = np.random.default_rng(0)
     frames = []
@@ -343,3 +343,31 @@ def test_rejected_options_are_gone():
     with pytest.raises(ConfigError, match="sampling.sigmaa: unknown"):
         preset("cpu", sampling={"sigmaa": 0.2})
 
+
+
+def test_every_bound_takes_its_edges_and_refuses_just_beyond_them():
+    """core/config.py's BOUNDS, each end: an included end is accepted and a value 0.001 beyond
+    it refused, an open end is refused and a value 0.001 inside it accepted; the message names
+    the field and says the range."""
+    import re
+
+    from acesel_ros.core.config import BOUNDS, field_value
+
+    def cfg(name, value):
+        group, _, short = name.rpartition(".")
+        return preset("cpu", **({group: {short: value}} if group else {name: value}))
+
+    checked = 0
+    for name, b in BOUNDS.items():
+        for end, is_open, inward in ((b.lo, b.lo_open, 1e-3), (b.hi, b.hi_open, -1e-3)):
+            if end is None:
+                continue
+            inside, beyond = (end + inward, end) if is_open else (end, end - inward)
+            assert field_value(cfg(name, inside), name) == inside
+            with pytest.raises(ConfigError, match=f"^{re.escape(name)}: must {re.escape(b.text())}, got "):
+                cfg(name, beyond)
+            checked += 1
+    assert checked == 18  # 11 lower ends, 7 upper
+    with pytest.raises(ConfigError, match=r"^whiten_dims: must lie in \[0, 512\] \(0 = off\), got 513$"):
+        preset("cpu", whiten_dims=513)
+    assert preset("cpu", whiten_dims=512).whiten_dims == 512

@@ -130,14 +130,14 @@ def test_a_slower_machine_than_planned_still_ends_on_time():
     """The budgeted schedule follows the clock: planned for 1000 iterations in 10 s, on a
     machine where each one takes 0.5 s (a fake clock) training ends after about 20, with the
     learning rate at the end of its one-cycle schedule, as if the plan had been right."""
-    from acesel_ros.core.trainer import _fit, _new_head
+    from acesel_ros.core.trainer import fit, new_head
 
     buf, posed = toy_buffer()
     cfg = tiny_preset(head_width=32, batch_size=256)
     data = HeadData.build(buf, posed, cfg, torch.device("cpu"), np.random.default_rng(0))
     ticks = iter(np.arange(0.0, 1e4, 0.5))
     lrs = []
-    head = _new_head(data, np.zeros(3), cfg)
+    head = new_head(data, np.zeros(3), cfg)
     orig_step = torch.optim.AdamW.step
 
     def spy(self, *a, **k):
@@ -146,7 +146,7 @@ def test_a_slower_machine_than_planned_still_ends_on_time():
 
     torch.optim.AdamW.step = spy
     try:
-        curve = _fit(data, head, cfg, 1000, False, "t", seconds=10.0, clock=lambda: float(next(ticks)))
+        curve = fit(data, head, cfg, 1000, False, "t", seconds=10.0, clock=lambda: float(next(ticks)))
     finally:
         torch.optim.AdamW.step = orig_step
     trained = curve[-1][0] + 1
@@ -154,7 +154,7 @@ def test_a_slower_machine_than_planned_still_ends_on_time():
     assert max(lrs) == pytest.approx(cfg.lr_max, rel=0.05)  # the peak was passed on the way
     assert lrs[-1] < 0.2 * cfg.lr_min  # and the last step is near the schedule's end (lr_max / 10 halfway)
     # without a clock limit the same call trains every planned iteration
-    curve = _fit(data, _new_head(data, np.zeros(3), cfg), cfg, 25, False, "t")
+    curve = fit(data, new_head(data, np.zeros(3), cfg), cfg, 25, False, "t")
     assert curve[-1][0] == 24 and len(curve) == 4
 
 
@@ -176,10 +176,11 @@ def test_fill_buffer_stops_when_told_but_after_one_full_pass():
     assert sorted(late.frame.tolist()) == sorted(list(range(5)) * 4)
 
 
-def test_acesel_map_minutes_maps_within_a_budget_and_records_it(tmp_path):
+def test_acesel_map_minutes_records_its_budget_and_sizes_fill_and_head_to_it(tmp_path):
     """`acesel-map --minutes` end to end on a tiny room: the map records its budget, the buffer
     stopped early, the head's iterations came from the measured speed (not the preset's 1500),
-    and the map passes the loader's checks."""
+    and the map passes the loader's checks. (That the run ends within its budget is
+    `test_a_budgeted_map_ends_within_its_budget_on_a_fake_clock`.)"""
     import json
 
     from acesel_ros.cli.map import main as map_main
@@ -210,3 +211,62 @@ def test_fill_stops_at_its_share_of_the_time_or_when_the_head_would_lack_epochs(
     assert not stop(7999) and stop(8001)
     now[0] = 140.1  # past 40 % of the 100 s: stop whatever the buffer
     assert stop(0)
+
+
+class FakeMachine:
+    """A clock (seconds) on which encoding an image and an optimiser step (a head iteration)
+    each take one second, and everything else no time."""
+
+    def __init__(self, encoder_loader):
+        self.t, self._load = 0.0, encoder_loader
+
+    def __call__(self) -> float:
+        return self.t
+
+    def load_encoder(self, path, device):
+        model, sha = self._load(path, device)
+        machine = self
+
+        class Encoder:
+            arch = model.arch
+
+            def __call__(self, x):
+                machine.t += 1.0
+                return model(x)
+        return Encoder(), sha
+
+    def optimiser_step(self, step):
+        def timed(opt, *a, **kw):
+            self.t += 1.0
+            return step(opt, *a, **kw)
+        return timed
+
+
+def test_a_budgeted_map_ends_within_its_budget_on_a_fake_clock(tmp_path, monkeypatch):
+    """A one-minute budget on a machine where every image and every head iteration takes a
+    second (FakeMachine): the whole run, from train_map's call to its return, ends within
+    budget_s plus one head iteration (the slack: the last iteration may end past the head's
+    share), and it used the time it had rather than stopping early (57 s: all but the 3 s
+    kept for writing the map, which takes no time here). Ignoring the budget fails it: an
+    untimed head trains its 1500 iterations (1525 s in all), an unbounded fill makes 50 passes
+    over the 6 images (311 s)."""
+    from acesel_ros.core import trainer
+    from acesel_ros.data.ace_layout import read_ace_folder
+    from acesel_lab.scenes.synthetic import generate_scene
+
+    scene = generate_scene(tmp_path / "s", seed=4, n_train=6, n_test=1, height=120)
+    frames = read_ace_folder(scene, "train")
+    machine = FakeMachine(trainer.load_encoder)
+    monkeypatch.setattr(trainer, "load_encoder", machine.load_encoder)
+    monkeypatch.setattr(torch.optim.AdamW, "step", machine.optimiser_step(torch.optim.AdamW.step))
+    cfg = tiny_preset(image_height=120, head_width=32, batch_size=256, buffer_size=400_000, minutes=1.0,
+                      min_epochs=1.0, sampling={"strategy": "random"}, device="cpu")
+    summary = trainer.train_map(frames, tmp_path / "m.acesel", cfg, progress=False, clock=machine)
+    elapsed, slack = machine.t, 1.0  # from 0, the clock's time at the call
+    assert summary["budget_s"] == 60.0
+    assert elapsed <= summary["budget_s"] + slack, (elapsed, summary["time_s"])
+    assert summary["time_s"]["total"] <= summary["budget_s"]
+    assert elapsed >= summary["budget_s"] - trainer.SAVE_RESERVE_S - 1  # it trained until its deadline
+    iterations = summary["heads"][0]["iterations"]
+    assert iterations >= 20 and iterations < trainer.epoch_iterations(summary["buffer"], cfg)
+    assert summary["buffer"] < 400_000 and summary["time_s"]["buffer"] >= 6  # one pass at least

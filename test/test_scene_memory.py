@@ -16,7 +16,8 @@ from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.scene_memory import KEY_SCALE, SceneMemory, build_memory
-from acesel_ros.core.trainer import scene_memory, train_map
+from acesel_ros.core import trainer
+from acesel_ros.core.memory_build import scene_memory
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_lab.scenes.synthetic import generate_scene
 from tiny_config import tiny_preset
@@ -137,13 +138,28 @@ def test_memory_settings_are_checked():
         preset("cpu", memory_dims=0)
 
 
+MEMORY_BUILD_S = 7.0  # what building the memory takes on the fixture's clock
+
+
 @pytest.fixture(scope="module")
 def memory_map(tmp_path_factory):
+    """A tiny map with a memory, trained on a clock that stands still except while the memory
+    is built, which takes MEMORY_BUILD_S on it (the run has no budget: the clock only times it)."""
     root = tmp_path_factory.mktemp("memory")
     scene = generate_scene(root / "scene", seed=11, n_train=60, n_test=12, height=240)
     frames = read_ace_folder(scene, "train")
     out = root / "scene.acesel"
-    summary = train_map(frames, out, tiny_preset(max_iterations=200, memory_rows=20_000, memory_dims=64), progress=False)
+    now = [100.0]
+
+    def timed_build(*args):
+        built = scene_memory(*args)
+        now[0] += MEMORY_BUILD_S
+        return built
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(trainer, "scene_memory", timed_build)
+        cfg = tiny_preset(max_iterations=200, memory_rows=20_000, memory_dims=64)
+        summary = trainer.train_map(frames, out, cfg, progress=False, clock=lambda: now[0])
     return root, scene, out, summary
 
 
@@ -151,7 +167,10 @@ def test_a_map_with_a_memory_is_checked_and_sized(memory_map):
     root, _, out, summary = memory_map
     info = check_map(out).info
     assert (info.memory_rows, info.memory_dims) == (20_000, 64)
-    assert summary["memory_rows"] == 20_000 and summary["time_s"]["memory"] >= 0
+    assert summary["memory_rows"] == 20_000
+    # the memory's time is the span of its build, and the run's total holds it and nothing else
+    assert summary["time_s"] == {"attention": 0.0, "buffer": 0.0, "heads": 0.0, "memory": MEMORY_BUILD_S,
+                                 "total": MEMORY_BUILD_S}
     labels = summary["memory_labels"]
     assert sum(labels.values()) == 20_000 and labels["depth"] > 15_000  # the generated room has depth
     from acesel_ros.cli.map import memory_line

@@ -1,5 +1,6 @@
-"""PNG plots people look at: training curves, sampled-feature overlays, trajectories.
-All written atomically (temp file + rename), with matplotlib's Agg backend."""
+"""PNG plots people look at: training curves, sampled-feature overlays (and which mapping
+images they show), trajectories. All written atomically (temp file + rename), with
+matplotlib's Agg backend."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -40,6 +41,18 @@ def training_curves(head_curves: list, attention_curve: list, path) -> None:
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
+
+
+def overlay_frames(frames: list, config, quantiles=(0.2, 0.5, 0.9)) -> list:
+    """The mapping images shown in the sampling overlay: among up to 30 spread over the
+    sequence, those at these quantiles of edge density (a plain view, a typical one and a
+    textured one; one image alone may be a plain wall, showing nothing)."""
+    from .sampling import canny_pixels
+
+    cand = frames[:: max(1, len(frames) // 30)]
+    order = np.argsort([canny_pixels(f.grey, config.sampling).mean() for f in cand])
+    picks = dict.fromkeys(int(order[min(len(order) - 1, int(q * len(order)))]) for q in quantiles)
+    return [cand[i] for i in picks]
 
 
 def sampling_overlays(pfs, encoder, attention, cfg, device, path) -> None:

@@ -4,7 +4,8 @@ Steps: prepare frames at the model height; (attention strategies) a short joint 
 of the spatial attention network with a throw-away head on whole feature maps (see
 docs/method.md); fill the buffer by the sampling strategy; train one head per region
 (`heads` > 1 clusters frames by camera position) with AdamW and a one-cycle schedule
-under the reprojection loss (+ 3-D loss where depth is known); write the map atomically.
+under the reprojection loss (+ 3-D loss where depth is known); build the scene memory where
+the config asks for one (`core/memory_build.py`); write the map atomically.
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -27,9 +29,8 @@ from .head import RegressionHead
 from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
+from .memory_build import scene_memory
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
-from .scene_memory import KEY_SCALE, SceneMemory, memory_keys
-from .triangulation import triangulate_rows
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
@@ -136,16 +137,16 @@ class HeadData:
         return int(self.feats.shape[0])
 
 
-def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, progress: bool,
-         desc: str, stamps: list | None = None, seconds: float | None = None,
-         clock=time.perf_counter) -> list:
+def fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, progress: bool,
+        desc: str, stamps: list | None = None, seconds: float | None = None,
+        clock=time.perf_counter) -> list:
     """The training loop: AdamW, one-cycle schedule over `iters`; the curve of (iter, loss, in10).
 
     With `seconds`, the schedule also advances with the clock: after each iteration it moves
     to at least the share of `seconds` that has passed, so training ends on time however the
     machine's speed changes (another process starting, a slower phase) and never runs past
     `iters`; on a machine as fast as planned both agree. `stamps`, if given, receives
-    time.perf_counter() after each iteration."""
+    the clock's time after each iteration."""
     from tqdm import tqdm
 
     n, device = len(data), data.feats.device
@@ -194,10 +195,15 @@ def _fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, p
     return curve
 
 
-def _new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> RegressionHead:
+def new_head(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> RegressionHead:
+    """The head `train_head` trains unless given another constructor: the configured width and
+    blocks, on the features as `data` holds them (whitened or raw), centred on `centre`."""
     return RegressionHead(in_channels=data.white.dims if data.white else data.channels, width=cfg.head_width,
                           blocks=cfg.head_blocks, centre=centre).to(data.feats.device)
 
+
+# how train_head makes the head it trains: new_head's signature (a lab head, a chosen start)
+HeadFactory = Callable[[HeadData, np.ndarray, MappingConfig], RegressionHead]
 
 PROBE_ITERATIONS = 8  # timed iterations of the head-speed probe (the budgeted fill's epoch rule)
 SAVE_RESERVE_S = 3.0  # of a time budget, kept for writing the map
@@ -206,26 +212,29 @@ TRIANGULATION_RESERVE_S = 4.0  # and more for it where the input has no depth (i
 PLOTS_RESERVE_S = 8.0  # and for the training-curve and sampling-overlay plots
 
 
-def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig) -> float:
+def iteration_seconds(data: HeadData, centre: np.ndarray, cfg: MappingConfig,
+                      new_head: HeadFactory = new_head, clock=time.perf_counter) -> float:
     """Wall time of one training iteration on this machine: the mean over PROBE_ITERATIONS
     iterations of a throw-away head, after its first two (the optimiser's state is allocated
     then, and they run slower than the rest)."""
     stamps: list = []
-    _fit(data, _new_head(data, centre, cfg), cfg, PROBE_ITERATIONS + 2, False, "probe", stamps)
+    fit(data, new_head(data, centre, cfg), cfg, PROBE_ITERATIONS + 2, False, "probe", stamps, clock=clock)
     return (stamps[-1] - stamps[1]) / PROBE_ITERATIONS
 
 
 def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg: MappingConfig,
                device, rng: np.random.Generator, progress: bool = True, desc: str = "head",
-               iterations: int | None = None, seconds: float | None = None, clock=time.perf_counter):
+               iterations: int | None = None, seconds: float | None = None, clock=time.perf_counter,
+               new_head: HeadFactory = new_head):
     """Train one regression head on a buffer; returns (head, curve list of (iter, loss, inlier10)).
 
     `iterations` replaces the count the config implies (`head_iterations`). `seconds` instead
     trains for that wall time, preparation included: the one-cycle schedule spans at most
-    `epochs` passes over the buffer (`epoch_iterations`) and advances with the clock (`_fit`),
+    `epochs` passes over the buffer (`epoch_iterations`) and advances with the clock (`fit`),
     so the head trains as many iterations as fit on this machine, however fast it is or turns
     out to be, and a machine fast enough for the whole schedule stops there rather than overfit.
-    A whitened head is folded back to take raw features."""
+    A whitened head is folded back to take raw features. `new_head(data, centre, cfg)` makes
+    the head that trains (default: the configured one)."""
     from tqdm import tqdm
 
     t0 = clock()
@@ -239,15 +248,16 @@ def train_head(buf: Buffer, frames: list[PreparedFrame], centre: np.ndarray, cfg
         tqdm.write(f"{desc}: batches of {min(cfg.batch_size, len(data))} for the {left:.0f} s left, "
                    f"a schedule of at most {iters} iterations ({cfg.epochs:g} passes over the buffer)")
     torch.manual_seed(seed)
-    head = _new_head(data, centre, cfg)
-    curve = _fit(data, head, cfg, iters, progress, desc, seconds=left, clock=clock)
+    head = new_head(data, centre, cfg)
+    curve = fit(data, head, cfg, iters, progress, desc, seconds=left, clock=clock)
     if data.white is not None:
         head.inp = fold_into_linear(head.inp, data.white, data.channels)
     head.eval().requires_grad_(False)
     return head, curve
 
 
-def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) -> float:
+def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device,
+                       new_head: HeadFactory = new_head, clock=time.perf_counter) -> float:
     """Training samples per second of the configured head on this machine, measured before the
     buffer exists on random features (the cost of an iteration does not depend on them)."""
     n = 4 * cfg.batch_size
@@ -256,7 +266,7 @@ def head_samples_per_s(frames: list[PreparedFrame], cfg: MappingConfig, device) 
                    frame=torch.zeros(n, dtype=torch.int64), gt=torch.zeros(n, 3),
                    gt_valid=torch.zeros(n, dtype=torch.bool))
     data = HeadData.build(dummy, frames[:1], cfg, device, np.random.default_rng(0))
-    return cfg.batch_size / max(iteration_seconds(data, np.zeros(3), cfg), 1e-9)
+    return cfg.batch_size / max(iteration_seconds(data, np.zeros(3), cfg, new_head, clock), 1e-9)
 
 
 def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.time):
@@ -273,60 +283,16 @@ def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.
     return stop
 
 
-@dataclass
-class BuiltMemory:
-    memory: SceneMemory
-    depth_rows: int  # rows labelled with their depth point
-    triangulated_rows: int  # rows labelled by triangulation from the mapping poses
-    head_rows: int  # rows labelled with their head's prediction
-
-
-@torch.no_grad()
-def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
-                 cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
-    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
-    its depth point where it has one (and depth is used); else its point triangulated from the
-    other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
-    holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
-    rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
-    known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
-    feats = buf.feats[rows]
-    white, keys = memory_keys(feats, cfg.memory_dims, rng)
-    coords = torch.zeros(len(rows), 3)
-    coords[known] = buf.gt[rows][known].float()
-    tri = triangulate_rows(keys.float() / KEY_SCALE, buf.frame[rows], buf.pix[rows], ~known,
-                           np.stack([f.K for f in frames]), np.stack([f.c2w for f in frames]))
-    coords[tri.valid] = tri.points[tri.valid]  # only rows asked (~known) are ever valid
-    rest = ~known & ~tri.valid
-    head_of = torch.from_numpy(np.asarray(labels, np.int64))[buf.frame[rows]]
-    for j, head in enumerate(heads):  # only the rows left unlabelled ask a head
-        mine = torch.nonzero((head_of == j) & rest).reshape(-1)
-        dev = next(head.parameters()).device
-        for s in range(0, len(mine), 65536):
-            part = mine[s:s + 65536]
-            coords[part] = head(feats[part].to(dev).float()).cpu()
-    memory = SceneMemory(white.mean.cpu(), white.proj.cpu(), keys, coords.contiguous())
-    return BuiltMemory(memory, int(known.sum()), int(tri.valid.sum()), int(rest.sum()))
-
-
-def overlay_frames(frames: list, config: MappingConfig, quantiles=(0.2, 0.5, 0.9)) -> list:
-    """The mapping images shown in the sampling overlay: among up to 30 spread over the
-    sequence, those at these quantiles of edge density (a plain view, a typical one and a
-    textured one; one image alone may be a plain wall, showing nothing)."""
-    from .sampling import canny_pixels
-
-    cand = frames[:: max(1, len(frames) // 30)]
-    order = np.argsort([canny_pixels(f.grey, config.sampling).mean() for f in cand])
-    picks = dict.fromkeys(int(order[min(len(order) - 1, int(q * len(order)))]) for q in quantiles)
-    return [cand[i] for i in picks]
-
-
 def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool = True,
-              encoder_path=None, plots_dir=None) -> dict:
-    """Train a map from posed frames and write it to `output` (atomically). Returns a summary."""
+              encoder_path=None, plots_dir=None, new_head: HeadFactory = new_head,
+              clock=time.perf_counter) -> dict:
+    """Train a map from posed frames and write it to `output` (atomically). Returns a summary.
+
+    `new_head` makes each head (`train_head`); `clock` (seconds) times the run and, with a
+    budget (`minutes`), is the clock the budget is kept on."""
     from . import mapfile, plots
 
-    t0 = time.time()
+    t0 = clock()
     if len(frames) < 2:
         raise InputError(f"mapping needs at least 2 posed frames, got {len(frames)}")
     device = resolve_device(config.device)
@@ -336,20 +302,21 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     prepared = [prepare(f, config.image_height, config.use_depth) for f in frames]
     has_depth = any(p.depth is not None for p in prepared)
     att, att_curve = None, []
-    t_att = time.time()
+    t_att = clock()
     if "attention" in config.sampling.strategy:
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
-    t_buf = time.time()
+    t_buf = clock()
     reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
                + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0)
                + (TRIANGULATION_RESERVE_S if config.memory_rows > 0 and not has_depth else 0.0))
     deadline = t0 + 60.0 * config.minutes - reserve if config.minutes > 0 else None
     stop, desc = None, "buffer"
     if deadline is not None:
-        stop = fill_stop(deadline, head_samples_per_s(prepared, config, device), config)
-        desc = f"buffer (at most {config.fill_share * max(0.0, deadline - time.time()):.0f} s)"
+        rate = head_samples_per_s(prepared, config, device, new_head, clock)
+        stop = fill_stop(deadline, rate, config, clock)
+        desc = f"buffer (at most {config.fill_share * max(0.0, deadline - clock()):.0f} s)"
     buf = fill_buffer(prepared, encoder, att, config, device, rng, progress, stop=stop, desc=desc)
-    t_head = time.time()
+    t_head = clock()
     positions = np.stack([p.c2w[:3, 3] for p in prepared])
     k = min(config.heads, len(prepared))
     if k > 1:
@@ -365,9 +332,9 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
             raise InputError(f"head {j}: no training features (all images featureless for "
                              f"sampling strategy {config.sampling.strategy}?)")
         centre = positions[frame_ids].mean(0)
-        seconds = None if deadline is None else (deadline - time.time()) / (k - j)  # this head's share
+        seconds = None if deadline is None else (deadline - clock()) / (k - j)  # this head's share
         head, curve = train_head(sub, prepared, centre, config, device, rng, progress,
-                                 desc=f"head {j + 1}/{k}", seconds=seconds)
+                                 desc=f"head {j + 1}/{k}", seconds=seconds, clock=clock, new_head=new_head)
         curves.append(curve)
         heads.append(head)
         tensors.update(head_tensors(head, j))
@@ -376,7 +343,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
                            "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
         tensors.update(attention_tensors(att))
-    t_mem = time.time()
+    t_mem = clock()
     memory, memory_labels = None, None
     if config.memory_rows > 0:
         built = scene_memory(buf, heads, labels, prepared, config, rng)
@@ -392,8 +359,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
                                         "heads": round(t_mem - t_head, 1),
-                                        "memory": round(time.time() - t_mem, 1),
-                                        "total": round(time.time() - t0, 1)}}
+                                        "memory": round(clock() - t_mem, 1),
+                                        "total": round(clock() - t0, 1)}}
     meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,
             "head_blocks": config.head_blocks, "num_heads": k,
@@ -404,6 +371,6 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     summary["map_bytes"] = Path(output).stat().st_size
     if plots_dir is not None:
         plots.training_curves(curves, att_curve, Path(plots_dir) / "training_curve.png")
-        plots.sampling_overlays(overlay_frames(prepared, config), encoder, att, config, device,
+        plots.sampling_overlays(plots.overlay_frames(prepared, config), encoder, att, config, device,
                                 Path(plots_dir) / "sampling_overlay.png")
     return summary

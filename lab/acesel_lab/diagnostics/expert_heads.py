@@ -73,7 +73,7 @@ class ExpertHead(nn.Module):
 
 
 def expert_head_factory(experts: int):
-    """A replacement for the trainer's head constructor that builds an ExpertHead of `experts`
+    """A head constructor for `train_head(new_head=...)` that builds an ExpertHead of `experts`
     experts (whitened configs only: the routing space is the whitening's)."""
     def new_head(data, centre, cfg):
         g = torch.Generator().manual_seed(0)

@@ -68,18 +68,13 @@ def scene_buffer(scene: Path, cache: Path, cfg, encoder, device) -> tuple[Buffer
 def train_timed(buf: Buffer, frames: list, centre: np.ndarray, cfg, device, seed: int,
                 seconds: float | None = None, iterations: int | None = None, new_head=None):
     """The product's `train_head` on the buffer, timed: (head, curve, columns of the result row:
-    iterations, ms_per_it, train_s, batch_in10). `new_head`, if given, stands in for the
-    trainer's head constructor during this training only (a lab head, a chosen start)."""
-    product_head = trainer._new_head
-    if new_head is not None:
-        trainer._new_head = new_head
-    try:
-        t = time.perf_counter()
-        head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
-                                         seconds=seconds, iterations=iterations)
-        train_s = time.perf_counter() - t
-    finally:
-        trainer._new_head = product_head
+    iterations, ms_per_it, train_s, batch_in10). `new_head`, if given, makes the head instead
+    of the trainer's constructor (a lab head, a chosen start)."""
+    t = time.perf_counter()
+    head, curve = trainer.train_head(buf, frames, centre, cfg, device, np.random.default_rng(seed),
+                                     seconds=seconds, iterations=iterations,
+                                     new_head=new_head or trainer.new_head)
+    train_s = time.perf_counter() - t
     iters = curve[-1][0] + 1
     return head, curve, {"iterations": iters, "ms_per_it": round(1e3 * train_s / iters, 1),
                          "train_s": round(train_s, 1),

@@ -48,12 +48,10 @@ def carry_input_layer(layer: torch.nn.Linear, white: Whitening) -> torch.nn.Line
 
 
 def started_from(source: RegressionHead, reset_output: bool):
-    """A stand-in for the trainer's head constructor: the trainer's own new head, then `source`'s
-    weights in it (all but the centre, and with `reset_output` the last layer)."""
-    build = trainer._new_head  # the product's constructor, taken before anything stands in for it
-
+    """A head constructor for `train_head(new_head=...)`: the trainer's own new head, then
+    `source`'s weights in it (all but the centre, and with `reset_output` the last layer)."""
     def new_head(data, centre, cfg):
-        head = build(data, centre, cfg)
+        head = trainer.new_head(data, centre, cfg)
         state = {k: v for k, v in source.state_dict().items()
                  if k != "centre" and not k.startswith("inp.") and not (reset_output and k.startswith("fc3."))}
         head.load_state_dict(state, strict=False)

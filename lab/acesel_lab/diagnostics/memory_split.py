@@ -6,7 +6,7 @@
 
 The first form scores MAP as it is and a copy without its memory tensors (the same heads, so
 the difference is the memory's alone). The second gives a map made without a memory one: the
-product's `trainer.scene_memory` over the scene's buffer as `head_recipes` caches it (--base's
+product's `memory_build.scene_memory` over the scene's buffer as `head_recipes` caches it (--base's
 buffer settings, seed 0), labelled as the product labels it (depth, else triangulation, else
 the map's own head), and scores the map with and without it. The map with the memory is written beside MAP as
 MAP_STEM_memory.acesel. Generated scenes are in metres (`--metric`); real captures are scored in
@@ -28,9 +28,9 @@ from acesel_lab.presets import preset
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.maplayout import build_head
+from acesel_ros.core.memory_build import scene_memory
 from acesel_ros.core.prepared import prepare
 from acesel_ros.core.scene_memory import PREFIX
-from acesel_ros.core.trainer import scene_memory
 from acesel_ros.data.ace_layout import read_ace_folder
 
 from .head_recipes import cached_buffer

@@ -18,9 +18,8 @@ from acesel_ros.core.config import SamplingConfig
 from acesel_ros.core.encoder import load_encoder
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.core.maplayout import build_attention
-from acesel_ros.core.plots import sampling_overlays
+from acesel_ros.core.plots import overlay_frames, sampling_overlays
 from acesel_ros.core.prepared import prepare
-from acesel_ros.core.trainer import overlay_frames
 from acesel_ros.data.ace_layout import read_ace_folder
 
 
