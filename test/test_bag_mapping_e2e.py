@@ -1,7 +1,8 @@
 """End to end: a synthetic scene recorded as a bag (mono8 images, camera info, /tf with a
-body frame, /tf_static extrinsic, 32FC1 depth) -> read_bag_frames -> train_map (preset
-"test") -> Localizer on the scene's test split, within a bound. Slow: one mapping run (the
-scene and bound match test_end_to_end.py, so the bag path is held to the same standard)."""
+body frame, /tf_static extrinsic, 32FC1 depth) -> read_bag_frames -> train_map (the tests'
+tiny schedule, `tiny_preset`) -> Localizer on the scene's test split, within a bound. Slow: one
+mapping run (the scene and bound match test_end_to_end.py, so the bag path is held to the same
+standard)."""
 import numpy as np
 import pytest
 

@@ -1,11 +1,12 @@
 """A map file is untrusted input: every loader refuses a crafted map with one line naming the
 file and the field, before any module is built or buffer sized (core/mapcheck.py).
 
-One small real map is written per module (two fresh heads and an attention network, stored the
-way the trainer stores them); each case mutates its metadata, its tensors or its bytes and
-checks three loaders: `check_map`, the CLI (`acesel-localize`, exit 2, one stderr line) and the
-node's localizer factory. No real-device head or attention network may be built on the way to
-a refusal, so every case is bounded by construction, whatever the fields say."""
+One small real map is written per module (two fresh heads, an attention network and a scene
+memory, stored the way the trainer stores them); each case mutates its metadata, its tensors or
+its bytes and checks three loaders: `check_map`, the CLI (`acesel-localize`, exit 2, one stderr
+line) and the node's localizer factory. No real-device head or attention network may be built
+on the way to a refusal, so every case is bounded by construction, whatever the fields say.
+Which fields need cases is decided by a map the trainer itself writes (`trained`)."""
 from __future__ import annotations
 
 import json
@@ -31,6 +32,7 @@ from tiny_config import tiny_preset
 
 WIDTH, BLOCKS, HEIGHT = 32, 1, 64
 CENTRES = [[1.0, 2.0, 3.0], [-4.0, 0.5, 2.0]]
+MEMORY_ROWS, MEMORY_DIMS = 256, 8
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +43,8 @@ def enc():
 
 def fresh_contents(enc) -> tuple[dict, dict]:
     """(tensors, metadata) of a small map with freshly initialised modules, stored as the
-    trainer has always stored them: head parameters fp16, the centre fp32, attention fp32.
+    trainer has always stored them: head parameters fp16, the centre fp32, attention fp32, the
+    memory's mean, projection and coordinates fp32 and its unit-length keys x 127 int8.
     Written out here, independent of core/maplayout.py, so that a layout change that stops
     reading existing maps fails this file."""
     torch.manual_seed(0)
@@ -52,10 +55,15 @@ def fresh_contents(enc) -> tuple[dict, dict]:
             tensors[f"head{j}.{name}"] = (v.float() if name == "centre" else v.half()).contiguous()
     for name, v in SpatialAttention().state_dict().items():
         tensors[f"attention.{name}"] = v.float().contiguous()
+    keys = torch.nn.functional.normalize(torch.randn(MEMORY_ROWS, MEMORY_DIMS), dim=1)
+    tensors.update({"memory.mean": torch.rand(512), "memory.proj": torch.randn(MEMORY_DIMS, 512),
+                    "memory.keys": (127 * keys).round().to(torch.int8),
+                    "memory.coords": torch.randn(MEMORY_ROWS, 3)})
     sha, arch = enc
     meta = {"format": MAP_FORMAT, "encoder_sha256": sha, "encoder_arch": arch,
             "image_height": HEIGHT, "head_width": WIDTH, "head_blocks": BLOCKS,
             "num_heads": len(CENTRES), "cluster_centres": CENTRES,
+            "memory_rows": MEMORY_ROWS, "memory_dims": MEMORY_DIMS,
             "config": MappingConfig(image_height=HEIGHT, head_width=WIDTH).to_dict(),
             "summary": {"frames": 2, "heads": [{"centre": c} for c in CENTRES]}}
     return tensors, meta
@@ -75,6 +83,23 @@ def scene(tmp_path_factory):
     from acesel_lab.scenes.synthetic import generate_scene
     return generate_scene(tmp_path_factory.mktemp("scene") / "s", seed=3, n_train=2, n_test=1,
                           height=HEIGHT)
+
+
+TRAINED_MEMORY_ROWS = 300
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, scene):
+    """A map the trainer itself writes (tiny: two frames, two iterations, with a memory)."""
+    from acesel_ros.core.trainer import train_map
+    from acesel_ros.data.ace_layout import read_ace_folder
+
+    cfg = tiny_preset(image_height=HEIGHT, head_width=WIDTH, buffer_size=2000, max_iterations=2,
+                      attention_iterations=2, batch_size=256, device="cpu",
+                      memory_rows=TRAINED_MEMORY_ROWS, memory_dims=MEMORY_DIMS)
+    path = tmp_path_factory.mktemp("trained") / "trained.acesel"
+    train_map(read_ace_folder(scene, "train"), path, cfg, progress=False)
+    return path
 
 
 @pytest.fixture
@@ -175,7 +200,8 @@ def _gap(header):
 
 def _all_weights_nan(t):
     for k in list(t):
-        t[k] = torch.full_like(t[k], float("nan"))
+        if t[k].is_floating_point():  # the memory's int8 keys hold no NaN
+            t[k] = torch.full_like(t[k], float("nan"))
 
 
 def _more_heads(n):
@@ -230,6 +256,19 @@ CASES = {
     "format_missing": (_drop("format"), ["format None"]),
     "format_version_other": (_raw_meta(lambda m: json.dumps({**m, "format_version": 7})),
                              ["format version 7"]),
+    "memory_rows_negative": (_set("memory_rows", -1), ["memory_rows -1", "out of range"]),
+    "memory_rows_huge": (_set("memory_rows", 10 ** 8), ["memory_rows 100000000", "[0, 10000000]"]),
+    "memory_rows_string": (_set("memory_rows", "256"), ["memory_rows '256'", "not an int"]),
+    "memory_rows_more_than_stored": (_set("memory_rows", 300), [
+        "tensor memory.keys has shape [256, 8]", "memory_rows 300, memory_dims 8 imply [300, 8]"]),
+    "memory_rows_zero_with_a_memory": (_set("memory_rows", 0), ["unexpected tensor 'memory.coords'"]),
+    "memory_rows_missing_with_a_memory": (_drop("memory_rows"), ["unexpected tensor 'memory.coords'"]),
+    "memory_dims_zero": (_set("memory_dims", 0), ["memory_dims 0", "[1, 512]"]),
+    "memory_dims_huge": (_set("memory_dims", 513), ["memory_dims 513", "out of range"]),
+    "memory_dims_float": (_set("memory_dims", 8.0), ["memory_dims 8.0", "not an int"]),
+    "memory_dims_missing": (_drop("memory_dims"), ["no memory_dims"]),
+    "memory_dims_larger_than_stored": (_set("memory_dims", 16), [
+        "tensor memory.proj has shape [8, 512]", "memory_dims 16 imply [16, 512]"]),
     "config_not_object": (_set("config", "fast"), ["config 'fast'", "JSON object"]),
     "summary_not_object": (_set("summary", [1]), ["summary [1]", "JSON object"]),
     "metadata_not_json": (_raw_meta(lambda m: "{broken"), ["not valid JSON"]),
@@ -258,6 +297,12 @@ CASES = {
     "unexpected_head_tensor": (_tensor_case(lambda t: t.__setitem__("head0.whiten.weight",
                                                                     torch.zeros(4).half())),
                                ["unexpected tensor 'head0.whiten.weight'"]),
+    "memory_keys_fp32": (_replace("memory.keys", lambda v: v.float()),
+                         ["tensor memory.keys", "dtype F32", "expected I8"]),
+    "memory_tensor_missing": (_tensor_case(lambda t: t.pop("memory.mean")),
+                              ["tensor memory.mean is missing", "memory_rows 256, memory_dims 8"]),
+    "nan_memory_coords": (_replace("memory.coords", _poison(float("nan"))),
+                          ["tensor memory.coords", "non-finite", ": 1 of 768"]),
     "every_weight_nan": (_tensor_case(_all_weights_nan), ["non-finite", "tensor "]),
     "one_inf_in_a_head": (_replace("head1.fc3.weight", _poison(float("inf"))),
                           ["tensor head1.fc3.weight", "non-finite", ": 1 of 128"]),
@@ -331,21 +376,15 @@ def test_map_without_attention_is_accepted(good, enc, tmp_path):
     assert check_map(path, enc[0]).info.has_attention is False
 
 
-def test_a_map_the_trainer_writes_loads(tmp_path, scene):
-    from acesel_ros.core.config import preset
+def test_a_map_the_trainer_writes_loads(trained):
     from acesel_ros.core.localizer import Localizer
-    from acesel_ros.core.trainer import train_map
-    from acesel_ros.data.ace_layout import read_ace_folder
 
-    cfg = tiny_preset(image_height=HEIGHT, head_width=WIDTH, buffer_size=2000,
-                 max_iterations=2, attention_iterations=2, batch_size=256, device="cpu")
-    path = tmp_path / "trained.acesel"
-    train_map(read_ace_folder(scene, "train"), path, cfg, progress=False)
-    loc = Localizer(path, device="cpu")
+    loc = Localizer(trained, device="cpu")
     info = loc.map
     assert (info.image_height, info.head.width, info.num_heads, info.has_attention) == (
         HEIGHT, WIDTH, 1, True)
-    assert len(loc.heads) == 1 and loc.image_height == HEIGHT
+    assert (info.memory_rows, info.memory_dims) == (TRAINED_MEMORY_ROWS, MEMORY_DIMS)
+    assert len(loc.heads) == 1 and loc.image_height == HEIGHT and loc.memory.rows == TRAINED_MEMORY_ROWS
     assert all(np.isfinite(c).all() for c in info.centres)
 
 
@@ -433,12 +472,66 @@ def test_node_refuses_a_bad_map_with_one_line_and_exit_2(good, tmp_path):
     _check_message(lines[0], path, ["image_height 200000"])
 
 
-def test_cases_cover_every_metadata_field(good):
-    """Guards the table above: every field the map's metadata holds has a case."""
-    _, _, meta = good
-    names = " ".join(CASES)
-    for field in [*meta, "format_version"]:
-        assert field in names, field
+# Fields of `config`, the training settings a map records: informational, like `summary`. The
+# engine reads none of them (every shape the localizer needs is a top-level field with cases
+# above; `test_config_and_summary_are_informational` holds it to that), so `check_map` checks
+# only that each is a JSON object (config_not_object, summary_not_object). A new field the
+# trainer records must be added here, or be read by the engine and get cases of its own.
+INFORMATIONAL_CONFIG = {
+    "image_height", "buffer_size", "samples_per_image", "batch_size", "epochs", "max_iterations",
+    "lr_min", "lr_max", "aug_scale", "aug_rotation_deg", "head_width", "head_blocks",
+    "whiten_dims", "use_depth", "attention_iterations", "attention_images", "attention_entropy",
+    "minutes", "fill_share", "min_epochs", "heads", "memory_rows", "memory_dims", "seed",
+    "device", "sampling", "loss",
+    *(f"sampling.{f}" for f in ("strategy", "sigma", "gamma_px", "canny_low", "canny_high",
+                                "random_share")),
+    *(f"loss.{f}" for f in ("tau_max", "tau_min", "hard_clamp_px", "depth_min", "depth_max",
+                            "invalid_depth", "depth_weight")),
+}
+
+
+def _case_fields(fields) -> set:
+    """The metadata fields the cases above test: a case `FIELD_what` tests FIELD (the longest
+    field its name starts with: format_version_other tests format_version, not format)."""
+    out = set()
+    for case in CASES:
+        hits = [f for f in fields if case.startswith(f + "_")]
+        if hits:
+            out.add(max(hits, key=len))
+    return out
+
+
+def test_cases_cover_every_field_the_trainer_writes(trained, good):
+    """Guards the table above by what the trainer actually writes (and this file's own map):
+    every metadata field has a case, every field of the recorded config is listed as
+    informational."""
+    written = check_map(trained).metadata
+    fields = set(written) | set(good[2]) | {"format_version"}
+    assert {"memory_rows", "memory_dims", "format_version"} <= set(written)
+    uncovered = sorted(fields - _case_fields(fields))
+    assert uncovered == [], f"metadata fields without a case: {uncovered}"
+    config = written["config"]
+    recorded = set(config) | {f"{k}.{f}" for k, v in config.items() if isinstance(v, dict) for f in v}
+    unlisted = sorted(recorded - INFORMATIONAL_CONFIG)
+    assert unlisted == [], f"config fields neither informational nor checked: {unlisted}"
+
+
+def test_config_and_summary_are_informational(trained, scene, tmp_path):
+    """What INFORMATIONAL_CONFIG says: with `config` and `summary` emptied, the same map is
+    described and localizes exactly as before."""
+    from acesel_ros.core.localizer import Localizer
+    from acesel_ros.data.ace_layout import read_ace_folder
+
+    checked = check_map(trained)
+    bare = tmp_path / "bare.acesel"
+    save_map(bare, dict(checked.tensors), {**checked.metadata, "config": {}, "summary": {}})
+    a, b = check_map(trained).info, check_map(bare).info
+    assert {**vars(a), "path": "", "file_bytes": 0} == {**vars(b), "path": "", "file_bytes": 0}
+    f = read_ace_folder(scene, "test")[0]
+    r1, r2 = (Localizer(p, device="cpu", min_inliers=4).localize(f.load_image(), f.K) for p in (trained, bare))
+    assert (r1.ok, r1.inliers, r1.head) == (r2.ok, r2.inliers, r2.head)
+    if r1.ok:
+        assert np.array_equal(r1.pose, r2.pose)
 
 
 def test_malformed_encoder_identity_is_named(good, tmp_path):
