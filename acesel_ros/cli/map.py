@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60; nested fields as "
-                        "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2")
+                        "sampling.FIELD or loss.FIELD, e.g. --set sampling.sigma=0.2; every field, its "
+                        "default and range: docs/reference.md, \"acesel-map --set fields\"")
     p.add_argument("--minutes", type=float, default=None, metavar="N",
                    help="wall-clock budget of the whole run: the buffer fills for a share of it and "
                         "the head trains as many iterations as fit in the rest (default: the preset's)")
