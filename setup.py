@@ -43,6 +43,7 @@ REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xm
     "tqdm",
     "matplotlib",
     "poselib",
+    "faiss-cpu",  # the scene memory's index (core/scene_memory.py); exact search without it
     "ros-jazzy-rclpy[fastrtps]",
     "ros-jazzy-common-interfaces",
 ]

@@ -11,7 +11,10 @@ key with the largest dot product (cosine similarity) with its own key. The local
 pose from these coordinates first, and falls back to the heads where it finds none.
 
 Size: N (d + 12) bytes plus the projection and mean ((d + 1) x C float32): 50 000 rows of 32
-dimensions are 2.3 MB. Cost per query: one M x d by d x N product and an arg-max (M cells), in chunks.
+dimensions are 2.3 MB. Cost per query, exact: one M x d by d x N product and an arg-max (M
+cells), in chunks. On a CPU a memory of at least INDEX_MIN_ROWS rows is searched through an
+inverted-file index (faiss IVFFlat) instead, built on the first search from the stored keys
+alone (a map never carries index bytes): M x (nlist + rows in NPROBE lists) products.
 """
 from __future__ import annotations
 
@@ -27,6 +30,22 @@ PREFIX = "memory."
 KEY_SCALE = 127.0  # unit-length keys are stored as round(127 x key) in int8
 BLOCK = 128  # rows per block of the two-stage arg-max
 
+# The index (`python -m acesel_lab.diagnostics.memory_index`, docs/benchmarks.md "Scene memory
+# search: exact against an index"): IVFFlat over the int8 keys read as floats, nlist =
+# IVF_LISTS_PER_ROOT x sqrt(N) lists, NPROBE of them searched per query cell. On encoder keys
+# (d = 32) it returned the exact nearest row for 97 % of query cells at 10 k to 500 k rows, in
+# 1/2.3 (10 k rows) to 1/10 (500 k) of the exact search's time. 4 sqrt(N) lists at nprobe 32
+# reach 98 % in less search time from 200 k rows, but their k-means costs 8x as much at load.
+INDEX_MIN_ROWS = 20_000  # below: exact, whose cost is small there (10 k rows: 2.3x the index's)
+IVF_LISTS_PER_ROOT = 1
+NPROBE = 16
+IVF_TRAIN_PER_LIST = 64  # k-means training rows per list, drawn with IVF_SEED (a bounded load cost;
+IVF_ITERATIONS = 10  # faiss's default 256 rows x 25 iterations gave the same recall, 6-10x the time)
+IVF_SEED = 1234
+# k-means runs on one thread: torch and faiss each bring their own OpenMP runtime, whose idle
+# threads spin; k-means' many short parallel loops on 2 threads then took 2.4 s against 0.1-0.2 s
+# on one (10 000 rows, 100 lists, 2 shared cores). Searches (one parallel loop) use torch's count.
+
 
 @dataclass
 class SceneMemory:
@@ -36,7 +55,8 @@ class SceneMemory:
     coords: torch.Tensor  # N x 3, float32: scene coordinates (world frame, metres)
 
     def __post_init__(self):
-        self._keys_t = None  # d x N float32 copy of the keys, made on the first search
+        self._keys_t = None  # d x N float32 copy of the keys, made on the first exact search
+        self._index = None  # the faiss index, built on the first indexed search (False: none)
 
     @property
     def rows(self) -> int:
@@ -52,7 +72,59 @@ class SceneMemory:
 
     @torch.no_grad()
     def nearest(self, feats: torch.Tensor, chunk: int = 256) -> torch.Tensor:
-        """M x C features -> the index (M, int64) of each one's most similar row.
+        """M x C features -> the index (M, int64) of each one's most similar row: through the
+        index (`indexed_nearest`) on a CPU from INDEX_MIN_ROWS rows where faiss is installed,
+        else exactly (`exact_nearest`)."""
+        if feats.device.type == "cpu" and self.rows >= INDEX_MIN_ROWS:
+            index = self.search_index()
+            if index is not None:
+                return self.indexed_nearest(feats, index, chunk)
+        return self.exact_nearest(feats, chunk)
+
+    def search_index(self):
+        """The faiss IVFFlat index of the keys, built on the first call (None where faiss is not
+        installed). Built from the stored keys only: k-means on IVF_TRAIN_PER_LIST x nlist rows
+        drawn with a fixed seed, so one map gives one index."""
+        if self._index is None:
+            try:
+                import faiss
+            except ImportError:
+                self._index = False
+                return None
+            keys = (self.keys.float() / KEY_SCALE).numpy()
+            nlist = max(1, min(self.rows, int(round(IVF_LISTS_PER_ROOT * np.sqrt(self.rows)))))
+            index = faiss.IndexIVFFlat(faiss.IndexFlatIP(self.dims), self.dims, nlist, faiss.METRIC_INNER_PRODUCT)
+            index.cp.seed = IVF_SEED
+            index.cp.niter = IVF_ITERATIONS
+            index.cp.max_points_per_centroid = IVF_TRAIN_PER_LIST
+            index.cp.min_points_per_centroid = 1  # small memories (tests) train on what they have
+            faiss.omp_set_num_threads(1)  # one thread: see the note at IVF_SEED
+            index.train(keys)
+            faiss.omp_set_num_threads(torch.get_num_threads())
+            index.add(keys)
+            index.nprobe = NPROBE
+            self._index = index
+        return self._index or None
+
+    @torch.no_grad()
+    def indexed_nearest(self, feats: torch.Tensor, index, chunk: int = 256) -> torch.Tensor:
+        """M x C features on the CPU -> the index of each one's most similar row among the rows
+        of its NPROBE nearest lists (the exact nearest for ~97 % of query cells on encoder keys,
+        a row of nearly its similarity for the rest). A cell whose lists hold no row at all is
+        searched exactly."""
+        import faiss
+
+        faiss.omp_set_num_threads(torch.get_num_threads())
+        q = self.query_keys(feats.float()).contiguous().numpy()
+        out = torch.from_numpy(index.search(q, 1)[1][:, 0].astype(np.int64))
+        missing = torch.nonzero(out < 0).reshape(-1)
+        if len(missing):
+            out[missing] = self.exact_nearest(feats[missing], chunk)
+        return out
+
+    @torch.no_grad()
+    def exact_nearest(self, feats: torch.Tensor, chunk: int = 256) -> torch.Tensor:
+        """M x C features -> the index (M, int64) of each one's most similar row, exactly.
 
         Exact search in chunks of query rows, into one reused similarity buffer (allocating it
         per chunk costs more than the product). The arg-max runs in two stages, the maxima of
