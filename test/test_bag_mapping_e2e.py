@@ -1,8 +1,10 @@
 """End to end: a synthetic scene recorded as a bag (mono8 images, camera info, /tf with a
-body frame, /tf_static extrinsic, 32FC1 depth) -> read_bag_frames -> train_map (the tests'
-tiny schedule, `tiny_preset`) -> Localizer on the scene's test split, within a bound. Slow: one
-mapping run (the scene and bound match test_end_to_end.py, so the bag path is held to the same
-standard)."""
+body frame, /tf_static extrinsic, 32FC1 depth) -> read_bag_frames -> train_map -> Localizer on
+the scene's test split, within a bound. The scene is the suite's shared one (conftest.py): every
+frame read from the bag equals the folder's, a short map of the bag's frames equals a short map
+of the folder's, so the shared map of the folder (the tests' tiny schedule) stands for the
+bag's full map, and the bag path is held to test_end_to_end.py's standard without a second
+full mapping run."""
 import numpy as np
 import pytest
 
@@ -10,14 +12,12 @@ from acesel_ros.core.geometry import invert, pose_error
 from bag_fixtures import IMG, INFO, TFM, BagWriter, OPTICAL_IN_LINK, T0_NS, axis_angle
 
 from acesel_ros.core import trainer
-from acesel_ros.core.config import preset  # noqa: E402
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS  # noqa: E402
 from acesel_ros.core.localizer import Localizer  # noqa: E402
 from acesel_ros.core.geometry import make_pose  # noqa: E402
 from acesel_ros.data.ace_layout import read_ace_folder  # noqa: E402
 from acesel_ros.data.bag.options import BagSource  # noqa: E402
 from acesel_ros.data.bag.reader import read_bag_frames  # noqa: E402
-from acesel_lab.scenes.synthetic import generate_scene  # noqa: E402
 from tiny_config import tiny_preset
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),
@@ -45,25 +45,42 @@ def write_bag(path, frames, kind="mcap"):
     return path
 
 
-def test_map_from_bag_and_localize(tmp_path):
-    scene = generate_scene(tmp_path / "scene", seed=11, n_train=60, n_test=12, height=240)
-    truth = read_ace_folder(scene, split="train")
+SHORT = 30  # head iterations of the two short maps compared
+
+
+def test_map_from_bag_equals_the_folder_map_and_localizes(mapped_scene, tmp_path):
+    truth = read_ace_folder(mapped_scene.scene, split="train")
     bag = write_bag(tmp_path / "rec", truth)
 
     frames, summary = read_bag_frames(BagSource(bag, "/cam/image", tf_parent="map",
                                                 tf_child="camera_optical",
                                                 depth_topic="/cam/depth"), progress=False)
     assert summary["used"] == len(truth) and summary["with_depth"] == len(truth)
-    for a, b in zip(frames, truth):  # the bag path adds no error
+    for a, b in zip(frames, truth):  # the bag path adds no error, on every frame
         assert np.abs(a.pose - b.pose).max() < 1e-6 and np.allclose(a.K, b.K)
-    assert np.array_equal(frames[5].load_image(), truth[5].load_image())
-    assert np.array_equal(frames[5].load_depth(), truth[5].load_depth().astype(np.float32))
+        assert np.array_equal(a.load_image(), b.load_image())
+        assert np.array_equal(a.load_depth(), b.load_depth().astype(np.float32))
 
-    out = tmp_path / "bag.acesel"
-    trainer.train_map(frames, out, tiny_preset(), progress=False)
-    loc = Localizer(out, device="cpu")
+    # The trainer gives the bag's frames what it gives the folder's: two short maps fill the
+    # same buffer and end on the same loss. A pose, depth or intrinsics that the bag path got
+    # wrong moves the loss by far more than the 1 % allowed for rounding (poses agree to 1e-6).
+    # (Random sampling: the attention's top share is a threshold that such rounding may tip
+    # for a cell, and the buffers would then differ.)
+    short = tiny_preset(max_iterations=SHORT, sampling={"strategy": "random"})
+    runs = {name: trainer.train_map(source, tmp_path / f"{name}.acesel", short, progress=False)
+            for name, source in (("bag", frames), ("folder", truth))}
+    bag_s, dir_s = runs["bag"], runs["folder"]
+    assert bag_s["buffer"] == dir_s["buffer"] and bag_s["with_depth"] and bag_s["frames"] == 60
+    bag_h, dir_h = bag_s["heads"][0], dir_s["heads"][0]
+    assert bag_h["iterations"] == dir_h["iterations"] == SHORT
+    assert bag_h["final_loss"] == pytest.approx(dir_h["final_loss"], rel=1e-2)
+    assert bag_h["final_inlier10"] == pytest.approx(dir_h["final_inlier10"], abs=0.02)
+
+    # So the full map of the same frames (the suite's shared one) is the bag's map: it
+    # localizes the test split within the bound that test_end_to_end.py holds it to.
+    loc = Localizer(mapped_scene.map_path, device="cpu")
     errs = []
-    for fr in read_ace_folder(scene, split="test"):
+    for fr in read_ace_folder(mapped_scene.scene, split="test"):
         res = loc.localize(fr.load_image(), fr.K)
         errs.append(pose_error(res.pose, fr.pose) if res.ok else (180.0, 10.0))
     rot = np.median([e[0] for e in errs])

@@ -1,50 +1,34 @@
-"""End to end through the commands (docs/reference.md, "Commands"): generate a tiny scene,
-`acesel-map` it with the shipped encoder, `acesel-localize` and `acesel-evaluate` its queries,
+"""End to end through the commands (docs/reference.md, "Commands"): the suite's tiny scene,
+mapped once by `acesel-map` with the shipped encoder (fixture `mapped_scene`), then `acesel-localize` and `acesel-evaluate` its queries,
 and check the files, exit codes and accuracy. The accuracy bound is one a broken loss, solver
 or pose convention would miss: a wrong convention puts cameras metres away, a broken loss gives
 no inliers."""
 import csv
 import math
-import subprocess
-import sys
 
 import numpy as np
-import pytest
 
 from acesel_ros.core.geometry import pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_lab.scenes.synthetic import generate_scene
+from mapped_scene import run_cli as cli
 from tiny_config import TINY_FLAGS
 
 COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")
 
 
-def cli(name, *args):
-    return subprocess.run([sys.executable, "-m", f"acesel_ros.cli.{name}", *map(str, args)],
-                          capture_output=True, text=True, timeout=900)
+def test_map_writes_map_and_plots(mapped_scene):
+    m = mapped_scene
+    assert m.map_path.stat().st_size > 10_000
+    assert (m.root / "scene_plots" / "training_curve.png").is_file()
+    assert (m.root / "scene_plots" / "sampling_overlay.png").is_file()
+    assert "map:" in m.map_stdout
 
 
-@pytest.fixture(scope="module")
-def mapped(tmp_path_factory):
-    root = tmp_path_factory.mktemp("e2e")
-    scene = generate_scene(root / "scene", seed=11, n_train=60, n_test=12, height=240)
-    r = cli("map", scene, "--output", root / "scene.acesel", *TINY_FLAGS, "--quiet")
-    assert r.returncode == 0, r.stderr
-    return root, scene, r
-
-
-def test_map_writes_map_and_plots(mapped):
-    root, _, r = mapped
-    assert (root / "scene.acesel").stat().st_size > 10_000
-    assert (root / "scene_plots" / "training_curve.png").is_file()
-    assert (root / "scene_plots" / "sampling_overlay.png").is_file()
-    assert "map:" in r.stdout
-
-
-def test_localize_csv_and_accuracy(mapped):
-    root, scene, _ = mapped
-    out = root / "poses.csv"
-    r = cli("localize", "--map", root / "scene.acesel", scene, "--output", out, "--quiet")
+def test_localize_csv_and_accuracy(mapped_scene, tmp_path):
+    scene = mapped_scene.scene
+    out = tmp_path / "poses.csv"
+    r = cli("localize", "--map", mapped_scene.map_path, scene, "--output", out, "--quiet")
     assert r.returncode == 0, r.stderr
     rows = list(csv.reader(open(out)))
     assert rows[0] == COLUMNS
@@ -70,9 +54,10 @@ def test_localize_csv_and_accuracy(mapped):
     assert trans < 0.25 and rot < 5.0, f"median errors {trans:.3f} m, {rot:.2f} deg"
 
 
-def test_evaluate_table_csv_and_plot(mapped):
-    root, scene, _ = mapped
-    r = cli("evaluate", "--map", root / "scene.acesel", scene, "--output", root / "eval.csv", "--quiet")
+def test_evaluate_table_csv_and_plot(mapped_scene, tmp_path):
+    root = tmp_path
+    r = cli("evaluate", "--map", mapped_scene.map_path, mapped_scene.scene, "--output",
+            root / "eval.csv", "--quiet")
     assert r.returncode == 0, r.stderr
     assert "median translation error" in r.stdout and "within 10 cm / 10 deg" in r.stdout
     head = open(root / "eval.csv").readline().strip().split(",")
@@ -80,8 +65,8 @@ def test_evaluate_table_csv_and_plot(mapped):
     assert (root / "eval.png").is_file()
 
 
-def test_bad_inputs_exit_2_with_one_line(mapped, tmp_path):
-    root, scene, _ = mapped
+def test_bad_inputs_exit_2_with_one_line(mapped_scene, tmp_path):
+    scene = mapped_scene.scene
     r = cli("map", tmp_path / "nowhere", "--output", tmp_path / "m.acesel")
     assert r.returncode == 2 and "nowhere" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "m.acesel").exists()
@@ -94,9 +79,10 @@ def test_bad_inputs_exit_2_with_one_line(mapped, tmp_path):
     assert r.returncode == 2
 
 
-def test_map_set_overrides_the_preset(tmp_path):
+def test_map_set_overrides_the_preset(tmp_path, capsys):
     """`acesel-map --set FIELD=VALUE` changes the preset's field; the map records it and the
     iterations actually trained. A field that is not one is a one-line error and no map."""
+    from acesel_ros.cli.map import main as map_main
     from acesel_ros.core import mapfile
 
     scene = generate_scene(tmp_path / "s", seed=4, n_train=6, n_test=1, height=120)
@@ -109,7 +95,8 @@ def test_map_set_overrides_the_preset(tmp_path):
     assert meta["head_width"] == 64 and meta["config"]["buffer_size"] == 6000
     assert meta["config"]["use_depth"] is False and meta["summary"]["heads"][0]["iterations"] == 7
     bad = tmp_path / "bad.acesel"
-    for item in ("colour=red", "use_depth=true", "head_width"):
-        r = cli("map", scene, "--output", bad, *TINY_FLAGS, "--set", item)
-        assert r.returncode == 2 and f"--set '{item}'" in r.stderr, r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1 and not bad.exists()
+    for item in ("colour=red", "use_depth=true", "head_width"):  # in-process: the same main()
+        assert map_main([str(scene), "--output", str(bad), *TINY_FLAGS, "--set", item]) == 2
+        err = capsys.readouterr().err
+        assert f"--set '{item}'" in err and len(err.strip().splitlines()) == 1, err
+        assert not bad.exists()

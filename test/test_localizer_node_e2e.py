@@ -1,6 +1,6 @@
 """End to end: the real node executable (`python -m acesel_ros.ros.localizer_node`) with a
 map trained on a synthetic scene; this process publishes the scene's test images + camera info
-over DDS and scores the poses that come back. The map is trained once per module."""
+over DDS and scores the poses that come back. The map is the suite's shared one (conftest.py)."""
 from __future__ import annotations
 
 import shutil
@@ -11,8 +11,6 @@ import time
 import numpy as np
 import pytest
 
-from acesel_lab.scenes.synthetic import generate_scene
-from acesel_ros.core import trainer
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS
 from acesel_ros.core.geometry import pose_error
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -21,7 +19,6 @@ from acesel_ros.io.stamp import stamp_to_ns
 
 from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, image_msg, node_env,
                          stamp, unique_namespace)
-from tiny_config import tiny_preset
 
 # a random encoder does not localize (metres off), so this needs the shipped one
 needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
@@ -31,18 +28,18 @@ MEDIAN_TRANSLATION_BOUND_M = 0.5
 MIN_LOCALIZED_FRACTION = 0.5
 
 
+QUERIES = 8  # of the shared scene's test frames
+
+
 @pytest.fixture(scope="module")
-def scene_map(tmp_path_factory):
-    """(map, encoder, test frames): a map trained once on a small synthetic scene, with a
-    private copy of the shipped encoder (so a rebuild of the shipped file cannot split them)."""
-    tmp = tmp_path_factory.mktemp("e2e")
-    encoder = tmp / "encoder.safetensors"
+def scene_map(mapped_scene, tmp_path_factory):
+    """(map, encoder, test frames): the suite's shared map (fixture `mapped_scene`), with a
+    private copy of the shipped encoder it was trained with (so a rebuild of the shipped file
+    cannot split them)."""
+    encoder = tmp_path_factory.mktemp("e2e") / "encoder.safetensors"
     shutil.copyfile(DEFAULT_WEIGHTS, encoder)
-    scene = generate_scene(tmp / "scene", seed=3, n_train=40, n_test=8, height=120)
-    out = tmp / "scene.acesel"
-    trainer.train_map(read_ace_folder(scene, "train"), out, tiny_preset(), progress=False,
-                      encoder_path=encoder)
-    return out, encoder, read_ace_folder(scene, "test")
+    return (mapped_scene.map_path, encoder,
+            read_ace_folder(mapped_scene.scene, "test")[:QUERIES])
 
 
 def _node(tmp_path, ns, *params):
