@@ -32,7 +32,7 @@
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- safetensors, rosbags, poselib: pip only (setup.py install_requires). -->
+  <!-- safetensors, rosbags, poselib, faiss-cpu: pip only (setup.py install_requires). -->
 
   <test_depend>python3-pytest</test_depend>
 

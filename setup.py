@@ -49,7 +49,8 @@ REQUIRES = [  # the one list of Python dependencies (ROS system deps: package.xm
 ]
 EXTRAS = {
     # setuptools: >=70.1 builds wheels by itself (packaging tests), <80 for colcon-core.
-    "test": ["pytest", "colcon-common-extensions", "setuptools>=70.1,<80"],
+    # pytest-xdist: .ci/run spreads the suite over the machine's cores (-n auto).
+    "test": ["pytest", "pytest-xdist", "colcon-common-extensions", "setuptools>=70.1,<80"],
     # the lab beside the product, from this checkout's lab/ folder (a PEP 508 direct reference)
     "lab": [f"acesel-lab @ {(HERE / 'lab').as_uri()}"],
 }

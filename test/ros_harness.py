@@ -245,7 +245,7 @@ class Client:
     def stamps_ns(self, which=None) -> list[int]:
         from acesel_ros.io.stamp import stamp_to_ns
         with self.lock:
-            return [stamp_to_ns(m.header.stamp) for m in (which or self.poses)]
+            return [stamp_to_ns(m.header.stamp) for m in (self.poses if which is None else which)]
 
     def publish_until(self, msgs, pred, timeout: float, period: float = 0.1) -> bool:
         """Publish msgs (camera info / image) every period until pred() or timeout."""

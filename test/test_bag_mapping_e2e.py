@@ -62,8 +62,8 @@ def test_map_from_bag_equals_the_folder_map_and_localizes(mapped_scene, tmp_path
         assert np.array_equal(a.load_depth(), b.load_depth().astype(np.float32))
 
     # The trainer gives the bag's frames what it gives the folder's: two short maps fill the
-    # same buffer and end on the same loss. A pose, depth or intrinsics that the bag path got
-    # wrong moves the loss by far more than the 1 % allowed for rounding (poses agree to 1e-6).
+    # same buffer and end on the same loss, within 1 % (they differ by rounding: the poses agree
+    # to 1e-6). A depth that the bag path scaled 5 % off moves that loss by 3.7 %.
     # (Random sampling: the attention's top share is a threshold that such rounding may tip
     # for a cell, and the buffers would then differ.)
     short = tiny_preset(max_iterations=SHORT, sampling={"strategy": "random"})

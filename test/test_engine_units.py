@@ -237,7 +237,8 @@ def test_acesel_map_auto_takes_budget_with_depth_and_cpu_wide_without(tmp_path, 
     assert map_main([str(scene), "--output", str(tmp_path / "rgb.acesel"), "--no-depth", *small]) == 0
     assert "preset auto: cpu_wide, as the input has no depth" in capsys.readouterr().out
     d, rgb = (check_map(tmp_path / f"{n}.acesel").metadata for n in ("d", "rgb"))
-    assert (d["head_width"], d["memory_rows"], d["config"]["whiten_dims"]) == (256, 2000, 128)
+    assert (d["head_width"], d["config"]["memory_rows"], d["config"]["whiten_dims"]) == (256, 2000, 128)
+    assert 0 < d["memory_rows"] <= 2000  # a memory of the buffer's rows (fewer where the budget cut the fill)
     assert (rgb["head_width"], rgb["config"]["whiten_dims"], rgb["config"]["memory_rows"]) == (512, 0, 2000)
     assert d["config"]["minutes"] == rgb["config"]["minutes"] == 0.4
     assert map_main([str(tmp_path / "missing"), "--output", str(tmp_path / "x.acesel"),

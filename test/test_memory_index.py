@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import sys
 
+import faiss
 import numpy as np
 import pytest
 import torch
 
 from acesel_ros.core import scene_memory
 from acesel_ros.core.scene_memory import KEY_SCALE, PREFIX, SceneMemory
-
-faiss = pytest.importorskip("faiss")
 
 
 def unit_int8(x: torch.Tensor) -> torch.Tensor:
@@ -101,3 +100,20 @@ def test_features_off_the_cpu_search_exactly(planted, monkeypatch):
     monkeypatch.setattr(m, "exact_nearest", lambda feats, chunk=256: calls.append(feats.device.type) or "exact")
     assert m.nearest(q[:10].to("meta")) == "exact" and calls == ["meta"]
     assert m._index is None
+
+
+def test_prepare_builds_the_search_a_first_query_would(planted, monkeypatch):
+    """The localizer prepares a loaded map's memory: the index (or, below the index's size or
+    off the CPU, the exact search's keys) exists before the first query, which reuses it."""
+    mem, q = planted
+    monkeypatch.setattr(scene_memory, "INDEX_MIN_ROWS", 1000)
+    fresh = SceneMemory(mem.mean, mem.proj, mem.keys, mem.coords)
+    fresh.prepare("cpu")
+    index = fresh._index
+    assert isinstance(index, faiss.IndexIVFFlat) and fresh._keys_t is None
+    fresh.nearest(q[:10])
+    assert fresh._index is index  # not rebuilt
+    monkeypatch.setattr(scene_memory, "INDEX_MIN_ROWS", 20_000)
+    small = SceneMemory(mem.mean, mem.proj, mem.keys, mem.coords)
+    small.prepare("cpu")
+    assert small._index is None and small._keys_t is not None

@@ -60,6 +60,8 @@ class Localizer:
         self.heads = [build_head(checked.tensors, self.map.head, j).to(self.device)
                       for j in range(self.map.num_heads)]
         self.memory: Optional[SceneMemory] = SceneMemory.from_tensors(checked.tensors)
+        if self.memory is not None:
+            self.memory.prepare(self.device)  # at load, not in the first query
         self.image_height = int(image_height or self.map.image_height)
         self.solver = replace(solver or SolverConfig(),
                               **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))

@@ -81,6 +81,14 @@ class SceneMemory:
                 return self.indexed_nearest(feats, index, chunk)
         return self.exact_nearest(feats, chunk)
 
+    def prepare(self, device) -> None:
+        """Build now what the first search on `device` would build (the index, or the exact
+        search's key copy), so that a loaded map's first query costs no more than the next."""
+        device = torch.device(device)
+        if device.type == "cpu" and self.rows >= INDEX_MIN_ROWS and self.search_index() is not None:
+            return
+        self._search_keys(device)
+
     def search_index(self):
         """The faiss IVFFlat index of the keys, built on the first call (None where faiss is not
         installed). Built from the stored keys only: k-means on IVF_TRAIN_PER_LIST x nlist rows
