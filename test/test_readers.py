@@ -134,6 +134,17 @@ def test_duplicate_and_unmatched_files(tmp_path):
     assert f0.load_depth is None and float(f1.load_depth()[3, 4]) == 2.5
 
 
+def test_depth_npy_holds_metres_whatever_its_number_type(tmp_path):
+    """A .npy depth is metres (SPEC), float or integer: an integer array is never taken as
+    millimetres the way a PNG's is."""
+    folder, _ = make_ace(tmp_path / "d", n=2)
+    (folder / "depth").mkdir()
+    np.save(folder / "depth" / "a0.npy", np.full((H, W), 3, np.int32))
+    np.save(folder / "depth" / "a1.npy", np.full((H, W), 3.0, np.float64))
+    f0, f1 = read_ace_folder(folder)
+    assert float(f0.load_depth()[2, 2]) == 3.0 and float(f1.load_depth()[2, 2]) == 3.0
+
+
 def test_depth_png_millimetres_to_metres(tmp_path):
     folder, _ = make_ace(tmp_path / "d", n=1)
     mm = np.zeros((H, W), np.uint16)

@@ -27,10 +27,13 @@ from ..core.atomic import write_bytes_atomic
 from ..core.errors import InputError
 from ..core.frames import Frame
 from ..core.geometry import intrinsics, valid_intrinsics
+from ..io.depth import MILLIMETRES
 from .depth_file import DEPTH_SUFFIXES, read_depth_file
 from .image_file import IMAGE_SUFFIXES, ImageFile
 from .imagesize import image_size
 from .rigid_pose import check_rigid
+
+METRES = 1.0  # the scale of an integer .npy depth (SPEC: a .npy holds metres)
 
 _TAGS = (".color", ".rgb", ".image", ".pose", ".poses", ".calibration", ".calib", ".intrinsics",
          ".depth")
@@ -142,8 +145,9 @@ def read_calibration_file(path: Path, image_path: Path) -> np.ndarray:
 
 def load_depth_file(path: Path, shape: tuple[int, int]) -> np.ndarray:
     """HxW float32 metres (0 = unknown) from .npy metres or .png uint16 millimetres, checked
-    against the image's `shape` (H, W)."""
-    d = read_depth_file(path)
+    against the image's `shape` (H, W). A .npy holds metres whatever its number type (an
+    integer .npy is read as whole metres, never rescaled as millimetres)."""
+    d = read_depth_file(path, METRES if path.suffix.lower() == ".npy" else MILLIMETRES)
     if d.shape != tuple(shape):
         raise InputError(f"{path}: depth is {d.shape[1]}x{d.shape[0]} but the image is "
                          f"{shape[1]}x{shape[0]}")
