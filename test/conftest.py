@@ -9,10 +9,35 @@ temporary folder, and the others find it there."""
 from __future__ import annotations
 
 import os
+import sys
 
 import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+# Under pytest-xdist each worker gets its share of the cores for its thread pools (and passes it
+# on to the commands and nodes it starts): OpenMP threads spin while they wait, and two workers
+# with a pool of every core each made small torch operations up to 6x slower than one thread.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1:
+    _THREADS = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_var, _THREADS)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
+# Modules whose module-scoped fixtures are costly (a trained map, colcon and wheel builds, scene
+# families) run whole on one worker, so that each fixture is built once (--dist loadgroup).
+WHOLE_MODULES = {"test_scene_memory", "test_mapfile_validation", "test_packaging", "test_scenes"}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.module.__name__ if item.module is not None else ""
+        if name in WHOLE_MODULES:
+            item.add_marker(pytest.mark.xdist_group(name))
 
 
 def _run_folder(tmp_path_factory, name: str):

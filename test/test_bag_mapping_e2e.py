@@ -20,8 +20,9 @@ from acesel_ros.data.bag.options import BagSource  # noqa: E402
 from acesel_ros.data.bag.reader import read_bag_frames  # noqa: E402
 from tiny_config import tiny_preset
 
-pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),
-                                reason=f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet")
+pytestmark = [pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(),
+                                 reason=f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"),
+              pytest.mark.xdist_group("mapped_scene")]  # one worker runs the users of the shared map
 
 EXTRINSIC = make_pose(axis_angle([0, 1, 0], 5.0) @ OPTICAL_IN_LINK, [0.15, -0.02, 0.3])
 

@@ -7,6 +7,7 @@ import csv
 import math
 
 import numpy as np
+import pytest
 
 from acesel_ros.core.geometry import pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -14,9 +15,12 @@ from acesel_lab.scenes.synthetic import generate_scene
 from mapped_scene import run_cli as cli
 from tiny_config import TINY_FLAGS
 
+SHARED_MAP = pytest.mark.xdist_group("mapped_scene")  # one worker runs the shared map's users
+
 COLUMNS = "name,ok,qw,qx,qy,qz,tx,ty,tz,inliers,time_ms".split(",")
 
 
+@SHARED_MAP
 def test_map_writes_map_and_plots(mapped_scene):
     m = mapped_scene
     assert m.map_path.stat().st_size > 10_000
@@ -25,6 +29,7 @@ def test_map_writes_map_and_plots(mapped_scene):
     assert "map:" in m.map_stdout
 
 
+@SHARED_MAP
 def test_localize_csv_and_accuracy(mapped_scene, tmp_path):
     scene = mapped_scene.scene
     out = tmp_path / "poses.csv"
@@ -54,6 +59,7 @@ def test_localize_csv_and_accuracy(mapped_scene, tmp_path):
     assert trans < 0.25 and rot < 5.0, f"median errors {trans:.3f} m, {rot:.2f} deg"
 
 
+@SHARED_MAP
 def test_evaluate_table_csv_and_plot(mapped_scene, tmp_path):
     root = tmp_path
     r = cli("evaluate", "--map", mapped_scene.map_path, mapped_scene.scene, "--output",
@@ -65,6 +71,7 @@ def test_evaluate_table_csv_and_plot(mapped_scene, tmp_path):
     assert (root / "eval.png").is_file()
 
 
+@SHARED_MAP
 def test_bad_inputs_exit_2_with_one_line(mapped_scene, tmp_path):
     scene = mapped_scene.scene
     r = cli("map", tmp_path / "nowhere", "--output", tmp_path / "m.acesel")

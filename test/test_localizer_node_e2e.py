@@ -24,6 +24,8 @@ from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, image_msg, 
 needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
     f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"))
 
+pytestmark = pytest.mark.xdist_group("mapped_scene")  # one worker runs the users of the shared map
+
 MEDIAN_TRANSLATION_BOUND_M = 0.5
 MIN_LOCALIZED_FRACTION = 0.5
 
