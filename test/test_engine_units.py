@@ -254,9 +254,9 @@ def test_config_errors_name_the_field_and_the_cli_names_its_flag():
 
     with pytest.raises(ConfigError) as err:
         preset("cpu", heads=0)
-    assert err.value.field == "heads" and str(err.value) == "heads: must be at least 1, got 0"
+    assert err.value.field == "heads" and str(err.value) == "heads: must lie in [1, 64], got 0"
     assert "--" not in str(err.value)
-    with pytest.raises(InputError, match=r"^--heads: must be at least 1, got 0$"):
+    with pytest.raises(InputError, match=r"^--heads: must lie in \[1, 64\], got 0$"):
         mapping_config("cpu", {"heads": 0}, FLAGS)
     with pytest.raises(InputError, match=r"^--minutes: must be at least 0"):
         mapping_config("cpu", {"minutes": -1.0}, FLAGS)
@@ -368,7 +368,7 @@ def test_every_bound_takes_its_edges_and_refuses_just_beyond_them():
             with pytest.raises(ConfigError, match=f"^{re.escape(name)}: must {re.escape(b.text())}, got "):
                 cfg(name, beyond)
             checked += 1
-    assert checked == 18  # 11 lower ends, 7 upper
+    assert checked == 20  # 11 lower ends, 9 upper
     with pytest.raises(ConfigError, match=r"^whiten_dims: must lie in \[0, 512\] \(0 = off\), got 513$"):
         preset("cpu", whiten_dims=513)
     assert preset("cpu", whiten_dims=512).whiten_dims == 512

@@ -186,6 +186,8 @@ class Bound:
 IMAGE_HEIGHT = (32, 4096)
 HEAD_WIDTH = (8, 4096)
 HEAD_BLOCKS = (0, 16)
+NUM_HEADS = (1, 64)
+MEMORY_ROWS = (0, 10_000_000)  # 0 = no scene memory
 
 BOUNDS = {  # the checked fields, in the order `preset` checks them
     "sampling.random_share": Bound(0, 1, hi_open=True),
@@ -193,9 +195,9 @@ BOUNDS = {  # the checked fields, in the order `preset` checks them
     "fill_share": Bound(0, 1, lo_open=True, hi_open=True),
     "min_epochs": Bound(0, lo_open=True),
     "whiten_dims": Bound(0, 512, zero="0 = off"),  # at most the encoder's 512 channels
-    "memory_rows": Bound(0, zero="0 = no memory"),
+    "memory_rows": Bound(*MEMORY_ROWS, zero="0 = no memory"),
     "memory_dims": Bound(1, 512),
-    "heads": Bound(1),
+    "heads": Bound(*NUM_HEADS),
     "image_height": Bound(*IMAGE_HEIGHT),  # a run refused here would write a map no loader takes
     "head_width": Bound(*HEAD_WIDTH),
     "head_blocks": Bound(*HEAD_BLOCKS),

@@ -18,7 +18,7 @@ from typing import Mapping, Optional
 import torch
 
 from . import mapfile
-from .config import HEAD_BLOCKS, HEAD_WIDTH, IMAGE_HEIGHT
+from .config import HEAD_BLOCKS, HEAD_WIDTH, IMAGE_HEIGHT, MEMORY_ROWS, NUM_HEADS
 from .encoder import ARCHS, CHANNELS
 from .errors import MapFormatError
 from .maplayout import (ATTENTION_PREFIX, CENTRE, HeadShape, TensorSpec, attention_specs,
@@ -27,10 +27,8 @@ from .scene_memory import PREFIX as MEMORY_PREFIX, memory_specs
 
 MAP_FORMAT = "acesel-map"  # the metadata's "format"
 
-# inclusive bounds of the integer fields; those of image_height, head_width and head_blocks
-# are core/config.py's, which a mapping run is held to as well
-NUM_HEADS = (1, 64)
-MEMORY_ROWS = (0, 10_000_000)  # 0 = no scene memory
+# inclusive bounds of the integer fields; those of image_height, head_width, head_blocks,
+# num_heads and memory_rows are core/config.py's, which a mapping run is held to as well
 MEMORY_DIMS = (1, CHANNELS)
 
 _SHA256 = re.compile(r"[0-9a-f]{64}")
