@@ -75,19 +75,23 @@ class SceneMemory:
         """M x C features -> the index (M, int64) of each one's most similar row: through the
         index (`indexed_nearest`) on a CPU from INDEX_MIN_ROWS rows where faiss is installed,
         else exactly (`exact_nearest`)."""
-        if feats.device.type == "cpu" and self.rows >= INDEX_MIN_ROWS:
-            index = self.search_index()
-            if index is not None:
-                return self.indexed_nearest(feats, index, chunk)
+        index = self._index_for(feats.device)
+        if index is not None:
+            return self.indexed_nearest(feats, index, chunk)
         return self.exact_nearest(feats, chunk)
+
+    def _index_for(self, device):
+        """The index that a search on `device` goes through (built on the first call), or None
+        where it searches exactly: off the CPU, below INDEX_MIN_ROWS rows, or without faiss."""
+        if torch.device(device).type == "cpu" and self.rows >= INDEX_MIN_ROWS:
+            return self.search_index()
+        return None
 
     def prepare(self, device) -> None:
         """Build now what the first search on `device` would build (the index, or the exact
         search's key copy), so that a loaded map's first query costs no more than the next."""
-        device = torch.device(device)
-        if device.type == "cpu" and self.rows >= INDEX_MIN_ROWS and self.search_index() is not None:
-            return
-        self._search_keys(device)
+        if self._index_for(device) is None:
+            self._search_keys(torch.device(device))
 
     def search_index(self):
         """The faiss IVFFlat index of the keys, built on the first call (None where faiss is not
