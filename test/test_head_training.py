@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from acesel_ros.core.buffer import Buffer
-from acesel_ros.core.config import preset
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.prepared import PreparedFrame
 from acesel_ros.core.trainer import HeadData, epoch_iterations, iteration_seconds, train_head

@@ -20,7 +20,6 @@ from pathlib import Path
 
 from ..core.atomic import atomic_dir
 from ..core.errors import InputError
-from ..core.frames import Frame
 from ..data.ace_layout import write_ace_folder
 from ..data.holdout import holdout_split
 from .bag_args import add_bag_arguments

@@ -3,7 +3,6 @@ images they show), trajectories. All written atomically (temp file + rename), wi
 matplotlib's Agg backend."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
