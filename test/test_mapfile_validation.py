@@ -482,11 +482,13 @@ INFORMATIONAL_CONFIG = {
     "lr_min", "lr_max", "aug_scale", "aug_rotation_deg", "head_width", "head_blocks",
     "whiten_dims", "use_depth", "attention_iterations", "attention_images", "attention_entropy",
     "minutes", "fill_share", "min_epochs", "heads", "memory_rows", "memory_dims", "seed",
-    "device", "sampling", "loss",
+    "device", "sampling", "loss", "pose_depth",
     *(f"sampling.{f}" for f in ("strategy", "sigma", "gamma_px", "canny_low", "canny_high",
                                 "random_share")),
     *(f"loss.{f}" for f in ("tau_max", "tau_min", "hard_clamp_px", "depth_min", "depth_max",
                             "invalid_depth", "depth_weight")),
+    *(f"pose_depth.{f}" for f in ("enabled", "neighbours", "planes", "dims", "max_disparity", "agree",
+                                  "rel_tol")),
 }
 
 

@@ -39,20 +39,20 @@ def add_common(parser) -> None:
 
 def set_fields() -> list[str]:
     """The fields `--set` accepts, in the config's order: MappingConfig's, except the nested
-    sampling/loss settings and those with a flag of their own (seed, heads, device, use_depth:
-    --no-depth), then `sampling.FIELD` (not `sampling.strategy`: --sampling) and `loss.FIELD`."""
-    from ..core.config import LossConfig, MappingConfig, SamplingConfig
+    tables and those with a flag of their own (seed, heads, device, use_depth: --no-depth),
+    then each nested table's `TABLE.FIELD` (not `sampling.strategy`: --sampling)."""
+    from ..core.config import SUBCONFIGS, MappingConfig
 
-    own_flag = {"sampling", "loss", "seed", "heads", "device", "use_depth"}
+    own_flag = {*SUBCONFIGS, "seed", "heads", "device", "use_depth"}
     return ([f for f in MappingConfig.__dataclass_fields__ if f not in own_flag]
-            + [f"sampling.{f}" for f in SamplingConfig.__dataclass_fields__ if f != "strategy"]
-            + [f"loss.{f}" for f in LossConfig.__dataclass_fields__])
+            + [f"{sub}.{f}" for sub, cls in SUBCONFIGS.items() for f in cls.__dataclass_fields__
+               if f"{sub}.{f}" != "sampling.strategy"])
 
 
 def settings(args) -> dict:
     """--set FIELD=VALUE pairs (values parsed as JSON where they parse: numbers, true/false),
-    FIELD one of `set_fields()`; `sampling.FIELD` and `loss.FIELD` set a field of the nested
-    SamplingConfig / LossConfig and come back as a nested dict: {"sampling": {FIELD: VALUE}}."""
+    FIELD one of `set_fields()`; `TABLE.FIELD` (sampling, loss, pose_depth) sets a field of a
+    nested table and comes back as a nested dict: {"sampling": {FIELD: VALUE}}."""
     known = set(set_fields())
     out: dict = {}
     for item in getattr(args, "set", None) or []:

@@ -69,6 +69,28 @@ class LossConfig:
 
 
 @dataclass
+class PoseDepthConfig:
+    enabled: bool = False
+    """recover depth for mapping frames that have none from their known poses, by a plane
+    sweep of the encoder's features (core/pose_depth.py); it then serves the 3-D loss and the
+    scene memory as a depth camera's does"""
+    neighbours: int = 5
+    """mapping frames (nearest by camera centre, optical axes within 60 degrees) each frame is
+    swept against"""
+    planes: int = 64
+    """depth hypotheses, uniform in inverse depth"""
+    dims: int = 32
+    """dimensions the features are projected onto (PCA over the mapping frames) before the sweep"""
+    max_disparity: float = 0.75
+    """the nearest plane moves this share of the image width across the median neighbour
+    baseline (sets the sweep's range from the poses, in any unit)"""
+    agree: int = 2
+    """neighbours whose own sweep must agree with a cell's depth for it to be kept"""
+    rel_tol: float = 0.05
+    """relative depth difference within which two frames' depths agree"""
+
+
+@dataclass
 class MappingConfig:
     image_height: int = 480
     """height (pixels) the images are resized to, for mapping and, by default, for queries"""
@@ -98,7 +120,8 @@ class MappingConfig:
     """train the head on PCA-whitened features projected to this many dimensions, folded back
     into its first layer afterwards (0 = raw features); see core/whitening.py"""
     use_depth: bool = True
-    """add the 3-D loss where the input carries depth"""
+    """use the input's depth where it carries one (for the 3-D loss and the scene memory);
+    off, the input is mapped as RGB-only (`--no-depth`)"""
     attention_iterations: int = 200
     """iterations of the joint warm-up of the attention network and a throw-away head"""
     attention_images: int = 2
@@ -128,6 +151,7 @@ class MappingConfig:
     """where to train: auto, cpu or cuda"""
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     loss: LossConfig = field(default_factory=LossConfig)
+    pose_depth: PoseDepthConfig = field(default_factory=PoseDepthConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -142,7 +166,8 @@ PRESETS = {
     # a wall-clock budget instead of a schedule: buffer and head iterations sized to this machine
     "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
                "epochs": 50.0, "batch_size": 2048,
-               "whiten_dims": 128, "memory_rows": 50_000, "memory_dims": 32},
+               "whiten_dims": 128, "memory_rows": 50_000, "memory_dims": 32,
+               "pose_depth": {"enabled": True}},
 }
 
 
@@ -201,7 +226,16 @@ BOUNDS = {  # the checked fields, in the order `preset` checks them
     "image_height": Bound(*IMAGE_HEIGHT),  # a run refused here would write a map no loader takes
     "head_width": Bound(*HEAD_WIDTH),
     "head_blocks": Bound(*HEAD_BLOCKS),
+    "pose_depth.neighbours": Bound(2, 64),
+    "pose_depth.planes": Bound(8, 512),
+    "pose_depth.dims": Bound(4, 512),
+    "pose_depth.max_disparity": Bound(0, 4, lo_open=True),
+    "pose_depth.agree": Bound(1, 64),
+    "pose_depth.rel_tol": Bound(0, 1, lo_open=True, hi_open=True),
 }
+
+
+SUBCONFIGS = {"sampling": SamplingConfig, "loss": LossConfig, "pose_depth": PoseDepthConfig}  # nested tables
 
 
 def field_value(cfg: MappingConfig, name: str):
@@ -226,7 +260,7 @@ def preset(name: str, **overrides) -> MappingConfig:
     for key in values:
         if key not in known:
             raise ConfigError(key, "unknown configuration field")
-    for sub, cls in (("sampling", SamplingConfig), ("loss", LossConfig)):
+    for sub, cls in SUBCONFIGS.items():
         if isinstance(values.get(sub), dict):
             unknown = set(values[sub]) - {f.name for f in fields(cls)}
             if unknown:
@@ -240,4 +274,62 @@ def preset(name: str, **overrides) -> MappingConfig:
         value = field_value(cfg, key)
         if not bound.holds(value):
             raise ConfigError(key, f"must {bound.text()}, got {value}")
+    return cfg
+
+
+PARTITION_METHODS = ("grid", "kmeans")
+
+
+@dataclass(frozen=True)
+class PartitionConfig:
+    """How a site's frames are cut into cells (site/partition.py)."""
+    method: str = "grid"
+    """grid: squares of cell_size on a fixed origin (a frame added or removed changes only the
+    cells around it); kmeans: k-means of the positions, one cell per occupied square"""
+    cell_size: float = 8.0
+    """side of a cell's square, horizontally (metres)"""
+    overlap: float = 1.5
+    """frames within this horizontal distance of a cell's own frames join it too (metres)"""
+    floor_height: float = 2.5
+    """height of a floor's band along the up axis: frames in different bands never share a
+    cell (metres)"""
+    min_frames: int = 20
+    """a cell with fewer frames of its own is merged into the nearest cell of its floor, a floor
+    with fewer frames into the floor nearest in height"""
+    seed: int = 0
+    """seed of the k-means draws"""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PARTITION_BOUNDS = {
+    "cell_size": Bound(0.1, 1e6),
+    "overlap": Bound(0, 1e6),
+    "floor_height": Bound(0.1, 1e6),
+    "min_frames": Bound(2, 1_000_000),
+    "seed": Bound(0, 2 ** 32 - 1),
+}
+
+
+def partition_config(**values) -> PartitionConfig:
+    """A PartitionConfig from keyword values (defaults for the others). Raises ConfigError
+    naming the field of an unknown, mistyped or out-of-range value."""
+    known = {f.name for f in fields(PartitionConfig)}
+    for key in values:
+        if key not in known:
+            raise ConfigError(key, "unknown partition field")
+    cfg = PartitionConfig(**values)
+    if cfg.method not in PARTITION_METHODS:
+        raise ConfigError("method", f"unknown partition method {cfg.method!r} (choose from "
+                                    f"{', '.join(PARTITION_METHODS)})")
+    for key, bound in PARTITION_BOUNDS.items():
+        value = getattr(cfg, key)
+        integral = key in ("min_frames", "seed")
+        if isinstance(value, bool) or not isinstance(value, int if integral else (int, float)):
+            raise ConfigError(key, f"must be {'an integer' if integral else 'a number'}, got {value!r}")
+        if not bound.holds(value):  # NaN holds no bound either
+            raise ConfigError(key, f"must {bound.text()}, got {value}")
+    if cfg.overlap > cfg.cell_size:
+        raise ConfigError("overlap", f"must be at most cell_size ({cfg.cell_size}), got {cfg.overlap}")
     return cfg

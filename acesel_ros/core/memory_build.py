@@ -29,11 +29,12 @@ class BuiltMemory:
 def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
                  cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
     """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
-    its depth point where it has one (and depth is used); else its point triangulated from the
+    its depth point where it has one (the input's depth, or depth recovered from the poses:
+    `core/pose_depth.py`); else its point triangulated from the
     other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
     holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
     rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
-    known = buf.gt_valid[rows] if cfg.use_depth else torch.zeros(len(rows), dtype=torch.bool)
+    known = buf.gt_valid[rows]
     feats = buf.feats[rows]
     white, keys = memory_keys(feats, cfg.memory_dims, rng)
     coords = torch.zeros(len(rows), 3)

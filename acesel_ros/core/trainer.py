@@ -1,10 +1,11 @@
 """Mapping: frames with poses -> a map file (attention, heads, metadata).
 
-Steps: prepare frames at the model height; (attention strategies) a short joint warm-up
+Steps: prepare frames at the model height; where they carry no depth and the config asks,
+recover their depth from the poses (`core/pose_depth.py`); (attention strategies) a short joint warm-up
 of the spatial attention network with a throw-away head on whole feature maps (see
 docs/method.md); fill the buffer by the sampling strategy; train one head per region
 (`heads` > 1 clusters frames by camera position) with AdamW and a one-cycle schedule
-under the reprojection loss (+ 3-D loss where depth is known); build the scene memory where
+under the reprojection loss (+ 3-D loss where depth is known or recovered); build the scene memory where
 the config asks for one (`core/memory_build.py`); write the map atomically.
 """
 from __future__ import annotations
@@ -30,6 +31,7 @@ from .loss import per_prediction_loss, reprojection_loss
 from .mapcheck import MAP_FORMAT
 from .maplayout import attention_tensors, head_tensors
 from .memory_build import scene_memory
+from .pose_depth import recover_depth
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
@@ -154,7 +156,7 @@ def fit(data: HeadData, head: RegressionHead, cfg: MappingConfig, iters: int, pr
     opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr_min)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr_max, total_steps=iters,
                                                 div_factor=cfg.lr_max / cfg.lr_min, pct_start=0.25)
-    use_gt = cfg.use_depth and bool(data.gt_valid.any())
+    use_gt = bool(data.gt_valid.any())  # the input's depth, or depth recovered from the poses
     curve = []
     order = torch.randperm(n, device=device)
     pos = 0
@@ -301,10 +303,16 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     encoder, enc_sha = load_encoder(encoder_path, device)
     prepared = [prepare(f, config.image_height, config.use_depth) for f in frames]
     has_depth = any(p.depth is not None for p in prepared)
+    recovered = None
+    if config.pose_depth.enabled and not has_depth:
+        recovered = recover_depth(prepared, encoder, device, config.pose_depth, rng, progress, clock)
     att, att_curve = None, []
     t_att = clock()
     if "attention" in config.sampling.strategy:
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
+    if recovered is not None:  # after the warm-up: its cost would favour the cells left without depth
+        for p, d in zip(prepared, recovered.depths):
+            p.depth = d
     t_buf = clock()
     reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
                + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0)
@@ -353,11 +361,13 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
                          "head": built.head_rows}
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
+        "pose_depth": recovered.summary() if recovered else None,
         "budget_s": round(60.0 * config.minutes, 1) if config.minutes > 0 else None,
         "memory_rows": memory.rows if memory else 0,
         "memory_labels": memory_labels,
         "heads": heads_meta, "time_s": {"attention": round(t_buf - t_att, 1),
                                         "buffer": round(t_head - t_buf, 1),
+                                        "pose_depth": round(recovered.seconds, 1) if recovered else 0.0,
                                         "heads": round(t_mem - t_head, 1),
                                         "memory": round(clock() - t_mem, 1),
                                         "total": round(clock() - t0, 1)}}

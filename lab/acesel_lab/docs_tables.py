@@ -22,7 +22,7 @@ from acesel_ros.core import config
 
 REFERENCE = Path(__file__).resolve().parents[2] / "docs" / "reference.md"
 SET_BEGIN, SET_END = "<!-- set-fields:begin -->", "<!-- set-fields:end -->"
-CLASSES = {"": config.MappingConfig, "sampling.": config.SamplingConfig, "loss.": config.LossConfig}
+CLASSES = {"": config.MappingConfig, **{f"{sub}.": cls for sub, cls in config.SUBCONFIGS.items()}}
 
 
 def field_docs(cls) -> dict[str, str]:

@@ -9,7 +9,7 @@
 
 A method is CURVE=PRESET[,FIELD=VALUE...]: runs with the same CURVE name are the points of
 one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
---out/scenes); --folder NAME=DIR is any ACE-layout SCENE (train/ + test/), e.g. a real capture
+--out/scenes); --no-depth maps every scene RGB-only; --folder NAME=DIR is any ACE-layout SCENE (train/ + test/), e.g. a real capture
 written by `acesel-export --holdout-every N`. Real captures are in their own units: their rows
 give errors as a share of the mapping cameras' spread: "within 5 cm" reads as "within 1 % of
 the spread", "within 10 cm" as 2 % (`med_pct_spread`: the median in per cent of it). Each finished run is kept in --out/runs/*.json and reused when rerun, so
@@ -53,11 +53,11 @@ def parse_method(spec: str) -> tuple[str, str, dict]:
 
 
 def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: str = "auto",
-            encoder: str | None = None) -> dict:
+            encoder: str | None = None, no_depth: bool = False) -> dict:
     curve, pname, over = method
     train = read_ace_folder(scene, "train")
     test = read_ace_folder(scene, "test", require_poses=True)
-    cfg = preset(pname, **over, device=device)
+    cfg = preset(pname, **over, device=device, **({"use_depth": False} if no_depth else {}))
     t0 = time.time()
     s = train_map(train, map_path, cfg, progress=True, encoder_path=encoder,
                   plots_dir=map_path.parent / f"{map_path.stem}_plots")
@@ -70,6 +70,8 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
             "iterations": max(h["iterations"] for h in s["heads"]),
             "batch_in10": round(float(np.mean([h["final_inlier10"] for h in s["heads"]])), 3),
             "map_mb": round(s["map_bytes"] / 1e6, 2), **({"encoder": encoder} if encoder else {}),
+            "rgb_only": not s["with_depth"], "pose_depth": s.get("pose_depth"),
+            "memory_labels": s.get("memory_labels"),
             **score(scene, metric, map_path, device, encoder=encoder)}
 
 
@@ -155,6 +157,9 @@ def _main(argv) -> int:
     p.add_argument("--encoder", default=None, metavar="WEIGHTS",
                    help="encoder weights for every method (default: the shipped encoder); its "
                         "file name joins each run's key")
+    p.add_argument("--no-depth", action="store_true",
+                   help="map every scene RGB-only (its depth ignored, as acesel-map --no-depth); "
+                        "joins each run's key")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--rescore", action="store_true",
                    help="score finished runs again from their saved maps (timings kept)")
@@ -174,6 +179,8 @@ def _main(argv) -> int:
         key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
         if args.encoder:
             key += f"__enc-{Path(args.encoder).stem}"
+        if args.no_depth:
+            key += "__rgb"
         cache = out / "runs" / f"{key}.json"
         if cache.is_file():
             row = json.loads(cache.read_text())
@@ -185,7 +192,7 @@ def _main(argv) -> int:
             continue
         if args.report_only:
             continue
-        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel", args.device, args.encoder)
+        row = run_one(sc, metric, m, out / "maps" / f"{key}.acesel", args.device, args.encoder, args.no_depth)
         write_text_atomic(cache, json.dumps(row, indent=1) + "\n")
         rows.append(row)
         print(f"[{i}/{len(plan)}] " + " ".join(f"{k}={row[k]}" for k in COLUMNS), flush=True)
