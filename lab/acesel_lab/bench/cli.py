@@ -45,7 +45,7 @@ def build_parser():
     p.add_argument("--latency-frames", type=int, default=10, help="640x480 frames timed per map")
     fam = p.add_argument_group("scene families (the sampling ablation)")
     fam.add_argument("--families", default=None,
-                     help="comma list of scene families (room_plain,facade,large,lighting_occluders) "
+                     help="comma list of scene families (room_plain,facade,large,lighting_occluders,building) "
                           "and real captures (fox,fern: read from --real-root, skipped with the "
                           "reason when absent)")
     fam.add_argument("--real-root", default=None, metavar="DIR",

@@ -9,6 +9,8 @@ render.py.
     large               a ~100 m open street lined with wall segments and crates (for ensembles)
     lighting_occluders  a textured room; queries under other lighting with pedestrian-sized
                         boxes in view that the mapping frames never saw
+    building            one floor: six rooms either side of a corridor, a robot walk through
+                        all of them (building.py)
 
 World frame: z up, metres. Pixels with no surface (sky) have depth 0 (= unknown) and are
 painted with a smooth featureless gradient.
@@ -262,6 +264,12 @@ def _lighting_occluders(rng, n_train, n_test, K, height, width) -> SceneDef:
                           "occluders": "1-3 person-sized boxes per query, 1-2.5 m away"})
 
 
+def _building(rng, n_train, n_test, K, height, width) -> SceneDef:
+    from .building import building_scene  # building.py builds on this module's SceneDef and box
+
+    return building_scene(rng, n_train, n_test, K, height, width, POOL)
+
+
 @dataclass(frozen=True)
 class Family:
     build: Callable
@@ -281,6 +289,8 @@ FAMILIES: dict[str, Family] = {
     "lighting_occluders": Family(_lighting_occluders,
                                  "8 x 6 m room; queries darker and with pedestrian boxes in view",
                                  headline="pct_10cm10deg"),
+    "building": Family(_building, "6 rooms of ~4 x 4 m either side of a corridor, open doors; a robot walk "
+                       "through every room, queries in each", n_train=300, n_test=60, headline="pct_10cm10deg"),
 }
 
 
