@@ -3,8 +3,8 @@
 Commands on PATH after `pip install`: only the `acesel-*` console scripts.
 The lab (synthetic scenes, pretraining, benchmarks, demo, diagnostics) is the separate
 distribution `acesel-lab` in lab/, never part of this one: the `lab` extra installs it
-(`pip install -e ".[lab]"`); developers and CI install both editable
-(`pip install -e ".[test]" -e ./lab`).
+(`pip install -e ".[lab]"`); developers and CI install both editable, with Ray for sites
+(`pip install -e ".[test,site]" -e ./lab`).
 The short ROS names (`map`, `localize`, `evaluate`, `localizer`) are added only when colcon
 builds the package (`setup.py install --install-scripts $base/lib/acesel_ros` or
 `setup.py develop`, which honours setup.cfg's script_dir), so they land in `lib/acesel_ros/`,
@@ -51,6 +51,8 @@ EXTRAS = {
     # setuptools: >=70.1 builds wheels by itself (packaging tests), <80 for colcon-core.
     # pytest-xdist: .ci/run spreads the suite over the machine's cores (-n auto).
     "test": ["pytest", "pytest-xdist", "colcon-common-extensions", "setuptools>=70.1,<80"],
+    # sites (acesel-map --site): the cells mapped as Ray tasks; without it, --workers 0 only
+    "site": ["ray==2.61.0"],
     # the lab beside the product, from this checkout's lab/ folder (a PEP 508 direct reference)
     "lab": [f"acesel-lab @ {(HERE / 'lab').as_uri()}"],
 }

@@ -1,5 +1,5 @@
-"""Layering: core/, io/, data/ and cli/ import without rclpy (only acesel_ros.ros may use it);
-each layer loads only itself and the layers below it; the product (every acesel_ros module)
+"""Layering: core/, io/, data/, site/ and cli/ import without rclpy (only acesel_ros.ros may use
+it); each layer loads only itself and the layers below it; the product (every acesel_ros module)
 never loads the lab (acesel_lab) nor its dependencies (scikit-image); every lab module imports,
 without rclpy.
 
@@ -15,7 +15,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB_ROOT = ROOT / "lab"  # the lab distribution's folder: acesel_lab lives in it
-LAYERS = ["acesel_ros.core", "acesel_ros.io", "acesel_ros.data", "acesel_ros.cli"]
+LAYERS = ["acesel_ros.core", "acesel_ros.io", "acesel_ros.data", "acesel_ros.site",
+          "acesel_ros.cli"]
 LAB_ONLY = ["acesel_lab", "skimage"]  # what a robot's install must never load
 
 # Imports every module under each root in turn; after each import records whether any of the
@@ -137,7 +138,9 @@ def test_checker_names_the_lab_module_a_product_module_loads(tmp_path):
 
 # Each layer, imported alone, loads only itself and the layers below it.
 BELOW = {"acesel_ros.core": {"core"}, "acesel_ros.io": {"core", "io"},
-         "acesel_ros.data": {"core", "io", "data"}, "acesel_ros.cli": {"core", "io", "data", "cli"}}
+         "acesel_ros.data": {"core", "io", "data"},
+         "acesel_ros.site": {"core", "io", "data", "site"},
+         "acesel_ros.cli": {"core", "io", "data", "site", "cli"}}
 LOADED = r"""
 import importlib, json, pkgutil, sys
 root = sys.argv[1]

@@ -1,5 +1,5 @@
 """acesel-map: train a map from an image folder (ACE layout), a COLMAP model, a capture
-(transforms.json, poses_bounds.npy) or a bag."""
+(transforms.json, poses_bounds.npy) or a bag; with --site, a site of many cells (cli/site_map.py)."""
 from __future__ import annotations
 
 import argparse
@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 
 from ..core.config import AUTO_CHOICE, AUTO_PRESET, DEFAULT_PRESET, PRESET_NAMES, STRATEGIES, resolve_preset
+from ..core.errors import InputError
 from ..core.frames import carries_depth
 from .bag_args import add_bag_arguments
 from .common import add_common, mapping_config, merge_settings, run_main, settings
 from .input_args import read_input
+from .site_map import add_site_arguments, run_site, site_flags_without_site
 
 # config fields that have a flag of their own (named in errors instead of --set FIELD)
 FLAGS = {"preset": "--preset", "sampling.strategy": "--sampling", "heads": "--heads",
@@ -21,7 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="acesel-map", description=__doc__)
     p.add_argument("input", help="ACE-layout SCENE or folder, COLMAP model folder, capture folder "
                                   "(transforms.json or poses_bounds.npy), or bag")
-    p.add_argument("--output", required=True, metavar="MAP", help="map file to write (.acesel)")
+    p.add_argument("--output", required=True, metavar="MAP",
+                   help="map file to write (.acesel); with --site, the site folder")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESET_NAMES), default=DEFAULT_PRESET,
                    help=f"mapping schedule (default {DEFAULT_PRESET}: {AUTO_CHOICE[True]} where the input has "
@@ -44,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write training-curve and sampling-overlay PNGs here (default: beside MAP)")
     add_common(p)
     add_bag_arguments(p)
+    add_site_arguments(p)
     return p
 
 
@@ -58,6 +62,11 @@ def _main(argv) -> int:
     overrides = merge_settings(base, settings(args))
     first = resolve_preset(args.preset, True)
     cfg = mapping_config(first, overrides, FLAGS)  # a bad value fails before the input is read
+    given = site_flags_without_site(args)
+    if given:
+        raise InputError(f"{', '.join(given)}: site options given without --site")
+    if args.site:
+        return run_site(args, overrides)
     frames = read_input(args.input, args, "train", progress=not args.quiet)
     with_depth = not args.no_depth and carries_depth(frames)
     name = resolve_preset(args.preset, with_depth)

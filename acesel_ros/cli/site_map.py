@@ -1,0 +1,76 @@
+"""acesel-map --site: the flags of a site run and the run (site/mapping.py)."""
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..core.config import PartitionConfig, partition_config
+from ..core.errors import ConfigError, InputError
+from .input_args import input_options
+
+FLAGS = {"cell_size": "--cell-size", "overlap": "--overlap"}  # partition field -> flag
+RAY_MISSING = ("Ray is not installed: install the site extra (pip install 'acesel_ros[site]') "
+               "or map the cells one after another in this process with --workers 0")
+
+
+def add_site_arguments(p) -> None:
+    g = p.add_argument_group("sites (many cells of one place, each an ordinary map)")
+    g.add_argument("--site", action="store_true",
+                   help="write a site folder at --output instead of one map: the frames cut into "
+                        "cells, one map per cell, the cells mapped as Ray tasks; run again to "
+                        "resume (finished cells whose frames did not change are kept)")
+    g.add_argument("--cell-size", type=float, default=None, metavar="M",
+                   help=f"side of a cell's square (metres, default {PartitionConfig.cell_size})")
+    g.add_argument("--overlap", type=float, default=None, metavar="M",
+                   help="frames this near a cell's own frames join it too (metres, default "
+                        f"{PartitionConfig.overlap})")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="cells mapped at once (default: one per CPU of the Ray cluster; 0: no "
+                        "Ray, one cell after another in this process)")
+    g.add_argument("--ray-address", default=None, metavar="A",
+                   help="an existing Ray cluster (default: RAY_ADDRESS, else a local cluster of "
+                        "this machine's cores)")
+
+
+def site_flags_without_site(args) -> list[str]:
+    """The site flags given although --site is not."""
+    if args.site:
+        return []
+    values = {"--cell-size": args.cell_size, "--overlap": args.overlap,
+              "--workers": args.workers, "--ray-address": args.ray_address}
+    return [flag for flag, v in values.items() if v is not None]
+
+
+def run_site(args, overrides: dict) -> int:
+    """Map args.input as the site folder args.output; 1 where a cell failed."""
+    from ..site.cell_task import InputSpec
+    from ..site.mapping import map_site
+
+    values = {k: getattr(args, k) for k in FLAGS if getattr(args, k) is not None}
+    try:
+        pcfg = partition_config(**values)
+    except ConfigError as e:
+        raise InputError(f"{FLAGS.get(e.field, '--site')}: {e.reason}") from None
+    if args.workers is not None and args.workers < 0:
+        raise InputError(f"--workers: expected 0 or more, got {args.workers}")
+    if args.workers != 0:
+        try:
+            import ray  # noqa: F401 - only whether it is there
+        except ImportError:
+            raise InputError(RAY_MISSING) from None
+    if args.plots:
+        raise InputError("--plots: a site's plot is its partition.png; not used with --site")
+    reader, options = input_options(args.input, args, "train", progress=not args.quiet)
+    frames = reader.read(Path(args.input), options)
+    spec = InputSpec(str(args.input), replace(options, progress=False, on_summary=None))
+    say = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
+    s = map_site(spec, args.output, args.preset, overrides, pcfg, workers=args.workers,
+                 ray_address=args.ray_address, encoder_path=args.encoder, frames=frames, log=say)
+    where = "in this process" if s.workers == 0 else f"{s.workers} at once on Ray"
+    print(f"site: {s.site} ({len(s.cells)} cells: {len(s.mapped)} mapped {where}, {len(s.kept)} "
+          f"kept, {len(s.failed)} failed) from {s.frames} frames, preset {s.preset}; "
+          f"time {s.time_s:.0f} s; partition in {s.site / 'partition.png'}")
+    for name, error in s.failed.items():
+        print(f"acesel-map: cell {name} failed twice: {error}", file=sys.stderr)
+    return 1 if s.failed else 0

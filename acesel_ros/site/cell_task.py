@@ -1,0 +1,104 @@
+"""One cell's mapping, as a Ray task runs it (or the caller's process with no workers).
+
+Frames are not picklable (their images load through closures), so a task gets the input's
+path and reader options and the names of its cell's frames, reads the input again itself
+through the reader registry and trains an ordinary map of those frames (`core.trainer`),
+written atomically: a task that dies leaves at most a temporary beside the map, which the next
+attempt (and the end of the run) removes.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+from ..core.config import MappingConfig
+from ..core.errors import InputError
+from ..core.frames import Frame
+from ..data.reader_protocol import ReadOptions
+from ..data.registry import read_frames
+
+# Test hook: "CELL:MARKER" ends the process running CELL the first time (while MARKER does not
+# exist; it is created), partway through its training, as a killed worker would.
+FAULT_ENV = "ACESEL_SITE_TEST_FAULT"
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """What reads the input again in another process: its path and reader options (no
+    callbacks, no progress bars)."""
+    path: str
+    options: ReadOptions = ReadOptions()
+
+    def read(self) -> list[Frame]:
+        return read_frames(self.path, self.options)
+
+
+@dataclass(frozen=True)
+class CellTask:
+    """One cell to map: its name and frames, the map to write, how to read the input, the
+    mapping configuration, the encoder, and the torch threads to use (0: leave them)."""
+    name: str
+    frames: tuple[str, ...]
+    map_path: str
+    input: InputSpec
+    config: MappingConfig
+    encoder_path: Optional[str] = None
+    threads: int = 0
+
+
+@dataclass(frozen=True)
+class CellResult:
+    name: str
+    time_s: float
+    summary: dict  # core.trainer.train_map's
+
+
+def temporaries(map_path) -> list[Path]:
+    """Temporaries an interrupted atomic write of `map_path` may have left (core/atomic.py)."""
+    p = Path(map_path)
+    return sorted(p.parent.glob(f".{p.name}.*")) if p.parent.is_dir() else []
+
+
+def select_frames(frames: list[Frame], names: tuple[str, ...], cell: str) -> list[Frame]:
+    """The frames named `names`, in that order; InputError naming the first one missing."""
+    by_name = {f.name: f for f in frames}
+    missing = [n for n in names if n not in by_name]
+    if missing:
+        raise InputError(f"cell {cell}: frame {missing[0]!r} is no longer in the input")
+    return [by_name[n] for n in names]
+
+
+def _fault_head(task: CellTask, new_head):
+    """`new_head`, or for the cell named by FAULT_ENV's first run one that ends the process
+    (leaving a partial temporary beside the map, as a worker killed while writing it would)."""
+    cell, _, marker = os.environ.get(FAULT_ENV, "").partition(":")
+    if cell != task.name or not marker or os.path.exists(marker):
+        return new_head
+
+    def crash(*args, **kwargs):
+        Path(marker).write_text(str(os.getpid()))
+        p = Path(task.map_path)
+        (p.parent / f".{p.name}.{os.getpid()}.00000000{p.suffix}").write_bytes(b"partial")
+        os._exit(1)
+    return crash
+
+
+def run_cell(task: CellTask) -> CellResult:
+    """Map one cell; raises on failure (the caller retries and records the error)."""
+    from ..core import trainer
+
+    t0 = time.perf_counter()
+    if task.threads > 0:
+        import torch
+
+        torch.set_num_threads(task.threads)
+    for tmp in temporaries(task.map_path):  # a previous attempt's, killed mid-write
+        tmp.unlink(missing_ok=True)
+    frames = select_frames(task.input.read(), task.frames, task.name)
+    summary = trainer.train_map(frames, task.map_path, task.config, progress=False,
+                                encoder_path=task.encoder_path,
+                                new_head=_fault_head(task, trainer.new_head))
+    return CellResult(task.name, round(time.perf_counter() - t0, 1), summary)

@@ -1,0 +1,225 @@
+"""Frames -> a site: the partition into cells, one ordinary map per cell (each a task, on Ray or
+in this process), the manifest, the retrieval descriptors and the partition plot.
+
+The manifest is written before the first cell runs (every cell pending, or done where kept) and
+again as each cell finishes, so that a run cut short is resumed by running it again: a cell is
+kept when it is done, its frames (names, poses, intrinsics, depth or not) hash to the same
+frames_sha256, the encoder and mapping configuration are the same and its map still passes
+the map checks; every other cell is mapped again. The site folder must be on storage that every
+Ray node sees.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..core.config import PartitionConfig, preset, resolve_preset
+from ..core.errors import InputError
+from ..core.frames import Frame, carries_depth
+from . import runners
+from .cell_task import CellTask, InputSpec, temporaries
+from .manifest import SITE_FILE, SiteCell, SiteManifest, check_cell_map, is_site, read_site, write_site
+from .partition import Partition, partition, up_axis
+
+CELLS_DIR = "cells"
+RETRIEVAL_FILE = "retrieval.safetensors"
+PLOT_FILE = "partition.png"
+
+
+@dataclass(frozen=True)
+class SiteSummary:
+    """What a run did: the cells mapped now, kept from a previous run and failed (name -> error),
+    `workers` the tasks run at once (0: in this process)."""
+    site: Path
+    preset: str
+    frames: int
+    cells: tuple[str, ...]
+    mapped: tuple[str, ...]
+    kept: tuple[str, ...]
+    failed: dict
+    workers: int
+    retrieval: bool
+    time_s: float
+
+
+def frames_digest(frames: list[Frame]) -> str:
+    """sha256 of the frames' names, poses, intrinsics and whether they carry depth."""
+    h = hashlib.sha256()
+    for f in frames:
+        h.update(f.name.encode("utf-8") + b"\0" + (b"d" if f.load_depth is not None else b"-"))
+        h.update(np.asarray(f.pose, dtype="<f8").tobytes() + np.asarray(f.K, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def _plain(d: dict) -> dict:
+    """`d` as it reads back from JSON (tuples as lists)."""
+    return json.loads(json.dumps(d))
+
+
+def _prepare_folder(out: Path) -> Optional[SiteManifest]:
+    """The previous run's manifest of `out`, None for a new or empty folder."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    if is_site(out):
+        return read_site(out)
+    if out.is_dir() and any(out.iterdir()):
+        raise InputError(f"{out}: exists and is not a site folder (no {SITE_FILE}); give a new "
+                         "or empty folder")
+    return None
+
+
+def _keep(old: Optional[SiteManifest], cell: SiteCell) -> Optional[SiteCell]:
+    """The previous run's cell where it can stand for `cell` unchanged."""
+    if old is None:
+        return None
+    prev = next((c for c in old.cells if c.name == cell.name), None)
+    if (prev is None or prev.status != "done" or prev.frames_sha256 != cell.frames_sha256
+            or prev.map != cell.map):
+        return None
+    try:
+        check_cell_map(old, prev)
+    except InputError:
+        return None
+    return replace(cell, status="done", time_s=prev.time_s)
+
+
+def _cells(part: Partition, frames: list[Frame]) -> list[SiteCell]:
+    out = []
+    for pc in part.cells:
+        members = [frames[i] for i in pc.frames]
+        out.append(SiteCell(name=pc.name, map=f"{CELLS_DIR}/{pc.name}.acesel", status="pending",
+                            frames=tuple(f.name for f in members),
+                            core_frames=tuple(frames[i].name for i in pc.core),
+                            frames_sha256=frames_digest(members),
+                            centre=tuple(map(float, pc.centre)),
+                            bounds_min=tuple(map(float, pc.bounds_min)),
+                            bounds_max=tuple(map(float, pc.bounds_max))))
+    return out
+
+
+def _clean(out: Path, cells: list[SiteCell]) -> None:
+    """Remove what no cell of this run will keep: maps of cells to be mapped again, maps of
+    cells the partition no longer has, temporaries of interrupted writes."""
+    keep = {c.map for c in cells if c.status == "done"}
+    folder = out / CELLS_DIR
+    if folder.is_dir():
+        for p in folder.iterdir():
+            if p.is_file() and f"{CELLS_DIR}/{p.name}" not in keep and (
+                    p.suffix == ".acesel" or p.name.startswith(".")):
+                p.unlink()
+
+
+def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, device,
+                     image_height: int, log) -> Optional[str]:
+    """retrieval.safetensors over the frames of the finished cells; None where it cannot be."""
+    try:
+        from .retrieval import write_retrieval
+    except ImportError:
+        log("retrieval: not written (this install has no site retrieval)")
+        return None
+    done = [c for c in cells if c.status == "done"]
+    used = sorted({n for c in done for n in c.frames})
+    if not used:
+        return None
+    index = {f.name: f for f in frames}
+    holders: dict[str, list[str]] = {n: [] for n in used}
+    for c in done:
+        for n in c.frames:
+            holders[n].append(c.name)
+    members = [holders[n] for n in used]
+    write_retrieval(out, [index[n] for n in used], members, encoder_path, device, image_height)
+    return RETRIEVAL_FILE
+
+
+def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dict,
+             partition_cfg: PartitionConfig, workers: Optional[int] = None,
+             ray_address: Optional[str] = None, encoder_path=None,
+             frames: Optional[list[Frame]] = None,
+             log: Callable[[str], None] = lambda line: None) -> SiteSummary:
+    """Map the input of `input_spec` (or `frames`, read from it already) as the site folder
+    `output_dir`. `workers`: tasks at once on Ray (None: the cluster's CPUs; 0: no Ray, one cell
+    after another in this process); `ray_address` (or RAY_ADDRESS): an existing cluster instead
+    of a local one. Cells that fail twice are marked failed; the others finish."""
+    from ..core.encoder import load_encoder
+
+    t0 = time.perf_counter()
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise InputError(f"workers: expected a count of at least 0, got {workers!r}")
+    out = Path(output_dir)
+    old = _prepare_folder(out)
+    input_spec = replace(input_spec, path=str(Path(input_spec.path).resolve()))  # for any worker
+    frames = input_spec.read() if frames is None else frames
+    names = [f.name for f in frames]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})[0]
+        raise InputError(f"{input_spec.path}: frame name {dup!r} occurs more than once")
+    if any(f.pose is None for f in frames):
+        raise InputError(f"{input_spec.path}: every mapping frame needs a pose")
+    name = resolve_preset(preset_name, overrides.get("use_depth", True) and carries_depth(frames))
+    cfg = preset(name, **overrides)
+    poses = np.stack([np.asarray(f.pose, dtype=np.float64) for f in frames])
+    part = partition(poses[:, :3, 3], partition_cfg, up_axis(poses))
+    _, enc_sha = load_encoder(encoder_path, "cpu")
+    same_run = (old is not None and old.encoder_sha256 == enc_sha and old.preset == name
+                and old.config == _plain(cfg.to_dict()))
+    cells = [_keep(old if same_run else None, c) or c for c in _cells(part, frames)]
+    manifest = SiteManifest(encoder_sha256=enc_sha, preset=name, partition=partition_cfg.to_dict(),
+                            cells=tuple(cells), retrieval=None, config=_plain(cfg.to_dict()))
+    _clean(out, cells)
+    write_site(out, manifest)
+    by_name = {c.name: c for c in cells}
+
+    def record(cell_name: str, **changes):
+        by_name[cell_name] = replace(by_name[cell_name], **changes)
+        write_site(out, replace(manifest, cells=tuple(by_name[c.name] for c in cells)))
+
+    def done(result):
+        record(result.name, status="done", error="", time_s=result.time_s)
+        log(f"cell {result.name}: mapped in {result.time_s:.0f} s")
+
+    def failed(cell_name: str, error: str):
+        record(cell_name, status="failed", error=error, time_s=None)
+        log(f"cell {cell_name}: failed: {error}")
+
+    todo = [c for c in cells if c.status != "done"]
+    log(f"site {out}: {len(cells)} cells from {len(frames)} frames, {len(cells) - len(todo)} kept, "
+        f"{len(todo)} to map")
+    tasks = [CellTask(name=c.name, frames=c.frames, map_path=str((out / c.map).resolve()),
+                      input=input_spec, config=cfg,
+                      encoder_path=str(Path(encoder_path).resolve()) if encoder_path else None)
+             for c in todo]
+    concurrent = 0
+    (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
+    if tasks and workers == 0:
+        runners.run_in_process(tasks, done, failed)
+    elif tasks:
+        with runners.ray_cluster(ray_address) as cluster:
+            concurrent = runners.concurrent_tasks(workers, cluster.cpus, len(tasks))
+            if cfg.device == "cuda" and cluster.gpus == 0:
+                raise InputError("device cuda: the Ray cluster has no GPU")
+            device = cfg.device if cfg.device != "auto" else ("cuda" if cluster.gpus else "cpu")
+            gpus = 1 if device == "cuda" else 0
+            tasks = [replace(t, config=replace(cfg, device=device)) for t in tasks]
+            runners.run_on_ray(runners.with_threads(tasks, max(1, cluster.cpus // concurrent)),
+                               concurrent, gpus, done, failed)
+    for c in cells:
+        for tmp in temporaries(out / c.map):
+            tmp.unlink(missing_ok=True)
+    final = [by_name[c.name] for c in cells]
+    retrieval = _write_retrieval(out, frames, final, encoder_path, cfg.device, cfg.image_height, log)
+    write_site(out, replace(manifest, cells=tuple(final), retrieval=retrieval))
+    from .plots import partition_plot
+
+    partition_plot(poses[:, :3, 3], part, out / PLOT_FILE, {c.name: c.status for c in final})
+    return SiteSummary(site=out, preset=name, frames=len(frames), cells=tuple(c.name for c in cells),
+                       mapped=tuple(c.name for c in todo if by_name[c.name].status == "done"),
+                       kept=tuple(c.name for c in cells if c.status == "done"),
+                       failed={c.name: c.error for c in final if c.status == "failed"},
+                       workers=concurrent, retrieval=retrieval is not None,
+                       time_s=round(time.perf_counter() - t0, 1))
