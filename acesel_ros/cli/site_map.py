@@ -1,6 +1,7 @@
 """acesel-map --site: the flags of a site run and the run (site/mapping.py)."""
 from __future__ import annotations
 
+import importlib
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -56,7 +57,7 @@ def run_site(args, overrides: dict) -> int:
         raise InputError(f"--workers: expected 0 or more, got {args.workers}")
     if args.workers != 0:
         try:
-            import ray  # noqa: F401 - only whether it is there
+            importlib.import_module("ray")  # only whether it is there
         except ImportError:
             raise InputError(RAY_MISSING) from None
     if args.plots:
