@@ -4,7 +4,7 @@
 # `/**:` or `/<namespace>/localizer:` (launch/localizer.launch.py reads this file for any namespace).
 localizer:
   ros__parameters:
-    map_path: ""              # required: map file written by `acesel-map`
+    map_path: ""              # required: map file or site folder written by `acesel-map`
     encoder_path: ""          # "" = the encoder the map was made with (bundled weights)
     map_frame: map            # frame_id of published poses
     min_inliers: 100          # frames with fewer RANSAC inliers are not published

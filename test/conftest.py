@@ -59,3 +59,16 @@ def mapped_scene(tmp_path_factory):
     with FileLock(str(root) + ".lock"):
         found = load_mapped_scene(root)
         return found if found is not None else map_scene(root)
+
+
+@pytest.fixture(scope="session")
+def tiny_site(tmp_path_factory):
+    """The site tests' three-room site and its scene (test/tiny_site.py), built once per run."""
+    from filelock import FileLock
+
+    from tiny_site import build_site, load_site
+
+    root = _run_folder(tmp_path_factory, "tiny_site")
+    with FileLock(str(root) + ".lock"):
+        found = load_site(root)
+        return found if found is not None else build_site(root)

@@ -1,5 +1,6 @@
 """acesel-evaluate: localize posed frames (an ACE-layout folder or SCENE's test split, a
-capture, a COLMAP model or a bag) and score the poses against theirs."""
+capture, a COLMAP model or a bag) with a map file or a site folder and score the poses against
+theirs."""
 from __future__ import annotations
 
 import argparse
@@ -13,7 +14,7 @@ from ..core.atomic import write_text_atomic
 from .bag_args import add_bag_arguments
 from .common import add_common, run_main
 from .input_args import read_input
-from .localize import COLUMNS, localize_frames, poses_csv
+from .localize import localize_frames, open_localizer, poses_csv, site_line
 
 THRESHOLDS = [(0.05, 5.0), (0.10, 10.0), (0.50, 5.0), (5.0, 10.0)]  # (metres, degrees)
 
@@ -56,9 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="acesel-evaluate", description=__doc__)
     p.add_argument("folder", help="ACE-layout folder with poses/ (or SCENE: its test/ split), "
                                   "capture folder, COLMAP model folder or bag (with the bag flags)")
-    p.add_argument("--map", required=True, metavar="MAP")
+    p.add_argument("--map", required=True, metavar="MAP", help="map file or site folder")
     p.add_argument("--output", default=None, metavar="CSV",
-                   help="per-frame CSV (default: MAP stem + _eval.csv beside the map); "
+                   help="per-frame CSV (default: MAP stem + _eval.csv beside the map or site); "
                         "a trajectory PNG is written beside it")
     p.add_argument("--min-inliers", type=int, default=None)
     add_common(p)
@@ -74,12 +75,11 @@ def evaluate(loc, frames, progress=True):
 
 def _main(argv) -> int:
     from ..core import plots
-    from ..core.localizer import Localizer
 
     args = build_parser().parse_args(argv)
     frames = read_input(args.folder, args, "test", require_poses=True, progress=not args.quiet,
                         show_summary=not args.quiet)  # bad input fails before the model loads
-    loc = Localizer(args.map, encoder_path=args.encoder, device=args.device, min_inliers=args.min_inliers)
+    loc = open_localizer(args.map, args.encoder, args.device, args.min_inliers)
     rows, errs, summary = evaluate(loc, frames, not args.quiet)
     out = Path(args.output) if args.output else Path(args.map).with_name(Path(args.map).stem + "_eval.csv")
     lines = poses_csv(rows).splitlines()
@@ -95,6 +95,8 @@ def _main(argv) -> int:
     png = out.with_suffix(".png")
     plots.trajectory(gt, est, ok, png, title=f"{Path(args.folder).name}: ground truth vs estimate")
     print(table(summary))
+    if site_line(loc, rows):
+        print(site_line(loc, rows))
     print(f"per-frame CSV: {out}; trajectory: {png}")
     return 0
 

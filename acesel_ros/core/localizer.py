@@ -10,6 +10,9 @@ pass runs only then). The
 memory goes first because its coordinates are depth points or triangulated ones, while a head's
 smooth predictions gather more inliers around a less accurate pose (docs/experiments.md,
 "Choosing between the memory and the head").
+
+`Localizer.from_checked` builds one from a map already checked, sharing an encoder already
+loaded (a site's cells share one), and `localize_features` solves from features encoded once.
 """
 from __future__ import annotations
 
@@ -22,10 +25,10 @@ import numpy as np
 import torch
 
 from .encoder import feature_centres, load_encoder, normalise_grey, resolve_device
-from .errors import InputError
+from .errors import InputError, MapFormatError
 from .frames import resize_to_height, to_grey
 from .geometry import valid_intrinsics
-from .mapcheck import IMAGE_HEIGHT, MapInfo, check_map
+from .mapcheck import IMAGE_HEIGHT, CheckedMap, MapInfo, check_map
 from .maplayout import build_head
 from .scene_memory import SceneMemory
 from .solver import SolverConfig, solve_pose
@@ -42,19 +45,55 @@ class LocalizationResult:
     head: int = -1  # the pose's source: head j, or num_heads for the scene memory
 
 
+def check_image_height(image_height) -> None:
+    """InputError unless `image_height` is none / 0 (the map's own) or within IMAGE_HEIGHT."""
+    lo, hi = IMAGE_HEIGHT
+    if image_height and (isinstance(image_height, bool)
+                         or not isinstance(image_height, Integral)
+                         or not lo <= image_height <= hi):
+        raise InputError(f"image_height: {image_height!r} is out of range (expected an int "
+                         f"in [{lo}, {hi}], or none for the map's own)")
+
+
+def query_image(image: np.ndarray, K: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """A query image (grey or RGB) and its K -> (grey at `height` pixels, K scaled to it);
+    InputError for an empty image or invalid intrinsics."""
+    if image is None or image.size == 0 or image.ndim not in (2, 3):
+        raise InputError("image: empty or not a 2-D grey / 3-channel image")
+    if not valid_intrinsics(K):
+        raise InputError(f"K: invalid intrinsics {np.asarray(K).ravel().tolist()}")
+    return resize_to_height(to_grey(image), K, height)
+
+
 class Localizer:
     def __init__(self, map_path, encoder_path=None, device: str = "auto",
                  min_inliers: Optional[int] = None, image_height: Optional[int] = None,
                  solver: Optional[SolverConfig] = None):
-        lo, hi = IMAGE_HEIGHT
-        if image_height and (isinstance(image_height, bool)
-                             or not isinstance(image_height, Integral)
-                             or not lo <= image_height <= hi):
-            raise InputError(f"image_height: {image_height!r} is out of range (expected an int "
-                             f"in [{lo}, {hi}], or none for the map's own)")
-        self.device = resolve_device(device)
-        self.encoder, self.encoder_sha = load_encoder(encoder_path, self.device)
-        checked = check_map(map_path, encoder_sha256=self.encoder_sha)
+        check_image_height(image_height)
+        dev = resolve_device(device)
+        encoder, encoder_sha = load_encoder(encoder_path, dev)
+        checked = check_map(map_path, encoder_sha256=encoder_sha)
+        self._build(checked, encoder, encoder_sha, dev, min_inliers, image_height, solver)
+
+    @classmethod
+    def from_checked(cls, checked: CheckedMap, encoder, encoder_sha: str, device,
+                     min_inliers: Optional[int] = None, image_height: Optional[int] = None,
+                     solver: Optional[SolverConfig] = None) -> "Localizer":
+        """A localizer of a map that passed `check_map`, sharing an encoder already loaded on
+        `device` (its sha256 must be the map's)."""
+        check_image_height(image_height)
+        if checked.info.encoder_sha256 != encoder_sha:
+            raise MapFormatError(f"map file {checked.info.path}: made with encoder "
+                                 f"{checked.info.encoder_sha256[:12]}, not {encoder_sha[:12]}")
+        loc = cls.__new__(cls)
+        loc._build(checked, encoder, encoder_sha, torch.device(device), min_inliers,
+                   image_height, solver)
+        return loc
+
+    def _build(self, checked: CheckedMap, encoder, encoder_sha: str, device: torch.device,
+               min_inliers, image_height, solver) -> None:
+        self.device = device
+        self.encoder, self.encoder_sha = encoder, encoder_sha
         self.map: MapInfo = checked.info
         self.meta = checked.metadata
         self.heads = [build_head(checked.tensors, self.map.head, j).to(self.device)
@@ -108,15 +147,21 @@ class Localizer:
 
     def localize(self, image: np.ndarray, K: np.ndarray) -> LocalizationResult:
         t0 = time.perf_counter()
-        if image is None or image.size == 0 or image.ndim not in (2, 3):
-            raise InputError("image: empty or not a 2-D grey / 3-channel image")
-        if not valid_intrinsics(K):
-            raise InputError(f"K: invalid intrinsics {np.asarray(K).ravel().tolist()}")
-        grey, Ks = resize_to_height(to_grey(image), K, self.image_height)
+        grey, Ks = query_image(image, K, self.image_height)
         t1 = time.perf_counter()
         feats = self.encode(grey)
+        encoder_ms = 1e3 * (time.perf_counter() - t1)
+        res = self.localize_features(feats, Ks)
+        res.timings["encoder_ms"] = encoder_ms
+        res.time_ms = 1e3 * (time.perf_counter() - t0)
+        return res
+
+    def localize_features(self, feats: torch.Tensor, Ks: np.ndarray) -> LocalizationResult:
+        """The pose from a query's features (`encode` of the image at `image_height`) and the K
+        scaled to that height; time_ms and timings count this step only (encoder_ms 0)."""
+        t0 = time.perf_counter()
         pix = self.pixels(feats)
-        timings = {"encoder_ms": 1e3 * (time.perf_counter() - t1), "head_ms": 0.0, "ransac_ms": 0.0}
+        timings = {"encoder_ms": 0.0, "head_ms": 0.0, "ransac_ms": 0.0}
         best, best_j = None, -1
         if self.memory is not None:
             t2 = time.perf_counter()

@@ -10,7 +10,9 @@ a one-slot mailbox; a single worker thread decodes, undistorts and localizes the
 most max_rate_hz per second; decoding and undistortion are acesel_ros.io's, the same as for
 bag input), passes the pose through the gate and publishes `pose` and
 `pose_with_covariance` stamped with the image's stamp; `~/relocalize` sends the next gated pose
-on `initialpose`. See docs/ros_node.md.
+on `initialpose`. `map_path` may be a site folder (site/localizer.py): the last published
+pose is its prior, `~/relocalize` and each activation clear it, /diagnostics reports the active
+cell and the cell loads. See docs/ros_node.md.
 
 The process around it (command line, autostart, spinning) is ros/process.py; /diagnostics is
 built by ros/diagnostics.py, log throttling is ros/log_throttle.py.
@@ -64,12 +66,22 @@ LocalizerFactory = Callable[..., Any]
 
 def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], device: str,
                               min_inliers: int, image_height: Optional[int]):
-    """The real engine (imported here so that `--help` and bad parameters answer fast). A map
-    that fails the map checks (core/mapcheck.py) raises MapFormatError, one line naming the
-    file, the field and its value; `configure` fails with it."""
+    """The real engine (imported here so that `--help` and bad parameters answer fast): a
+    site folder (site/localizer.py) or a map file. A map that fails the map checks
+    (core/mapcheck.py) raises MapFormatError, one line naming the file, the field and its
+    value (a site: SiteFormatError naming site.json, the cell and the field); `configure`
+    fails with it."""
+    from ..site.manifest import is_site
+
+    site = is_site(map_path)
     for name, path in (("map_path", map_path), ("encoder_path", encoder_path)):
-        if path is not None and not os.path.isfile(path):
-            raise InputError(f"parameter {name}: {path}: no such file")
+        if path is not None and not os.path.isfile(path) and not (name == "map_path" and site):
+            raise InputError(f"parameter {name}: {path}: no such file"
+                             + (" or site folder" if name == "map_path" else ""))
+    if site:
+        from ..site.localizer import SiteLocalizer
+        return SiteLocalizer(map_path, encoder_path=encoder_path, device=device,
+                             min_inliers=min_inliers, image_height=image_height)
     from ..core.localizer import Localizer
     return Localizer(map_path, encoder_path=encoder_path, device=device,
                      min_inliers=min_inliers, image_height=image_height)
@@ -201,6 +213,7 @@ class LocalizerNode(LifecycleNode):
         cfg = self.config
         self._generation += 1
         self._gate.reset()
+        self._clear_prior()  # the camera may have moved while inactive
         self._initialpose_sent = False
         self._camera = self._camera_key = self._camera_error = None
         self._worker = InferenceWorker(self._process, cfg.max_rate_hz, self._on_worker_error)
@@ -326,6 +339,7 @@ class LocalizerNode(LifecycleNode):
             response.success, response.message = False, refusal
             self.get_logger().warning(refusal)
             return response
+        self._clear_prior()  # a site: the next query searches every cell
         timeout = cfg.relocalize_timeout_s
         before = self.stats.totals["processed"]
         answer = self._requests.wait(req, timeout)
@@ -338,6 +352,11 @@ class LocalizerNode(LifecycleNode):
         log = self.get_logger().info if answer.success else self.get_logger().warning
         log(f"relocalize: {answer.message}")
         return response
+
+    def _clear_prior(self) -> None:
+        """A site localizer forgets its pose prior (a map file has none)."""
+        if hasattr(self.localizer, "clear_prior"):
+            self.localizer.clear_prior()
 
     # ----- callbacks (executor thread; never block) -----
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -404,6 +423,8 @@ class LocalizerNode(LifecycleNode):
         self._last_verdict = verdict.reason
         if not verdict.accepted or not self._current(job):
             return
+        if hasattr(localizer, "set_prior"):  # a site: where to look first next time
+            localizer.set_prior(result.pose)
         with_cov = pose_with_covariance_stamped(T, cov, stamp, frame)
         self._pose_pub.publish(pose_stamped(T, stamp, frame))
         self._pose_cov_pub.publish(with_cov)
@@ -440,14 +461,15 @@ class LocalizerNode(LifecycleNode):
 
     def diagnostics(self) -> DiagnosticArray:
         """The /diagnostics message for the window since the last one (starts the next)."""
-        worker, gate = self._worker, self._gate
+        worker, gate, localizer = self._worker, self._gate, self.localizer
         failure = f"{self.failed_step} failed: {self.last_failure}" if self.last_failure else ""
+        site = getattr(localizer, "diagnostic_values", None)  # a site: active cell, loads
         return diagnostic_array(
             node_name=self.get_fully_qualified_name(),
             map_path=str(self.get_parameter("map_path").value), state=self.state,
             failure=failure, window=self.stats.window(worker.dropped if worker else 0),
             gate_counts=gate.counts if gate is not None else None,
-            stamp=self.get_clock().now().to_msg())
+            stamp=self.get_clock().now().to_msg(), extra=site() if site else ())
 
     def _publish_diagnostics(self) -> None:
         self._diag_pub.publish(self.diagnostics())

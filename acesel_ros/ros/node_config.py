@@ -85,8 +85,8 @@ class ParamSpec:
 
 
 PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("map_path", "", "Map file made by acesel-map (.acesel). Required to configure.",
-              _str),
+    ParamSpec("map_path", "", "Map file (.acesel) or site folder made by acesel-map. Required "
+              "to configure.", _str),
     ParamSpec("encoder_path", "", "Encoder weights file; empty = the encoder the map names / the "
               "built-in one.", _str),
     ParamSpec("map_frame", "map", "frame_id of the published poses (REP 105 map frame).", _str),

@@ -1,0 +1,258 @@
+"""Image + K -> pose, from a site (many cells, one place).
+
+One encoder serves every cell: a query is encoded once (once per distinct model height, which
+is one for a site mapped with one preset) and each chosen cell's memory / heads run on those
+features (`Localizer.localize_features`). Cells are chosen by a pose prior when there is one
+(the cells whose camera bounds, grown by `prior_margin_m`, contain the prior position, nearest
+centre first) and otherwise, or when none of those finds a confident pose, by global retrieval
+(site/retrieval.py) among the cells not tried yet. At most `cells_per_query` cells run per
+step, so a query's cost does not grow with the size of the site. Of the poses found, the
+confident one with the most inliers wins; the result names its cell.
+
+Cell maps are loaded on first use (each through `check_map`, against the site's encoder) and
+kept in a least-recently-used set of at most `max_loaded_cells`; a cell whose map fails its
+check is set aside with its one-line error (`broken`) and the others go on.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from numbers import Integral
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..core.encoder import load_encoder, normalise_grey, resolve_device
+from ..core.errors import InputError
+from ..core.localizer import LocalizationResult, Localizer, check_image_height, query_image
+from ..core.memory import release_memory
+from ..core.solver import SolverConfig
+from .manifest import check_cell_map, read_site, site_file
+from .retrieval import RetrievalIndex
+
+DEFAULT_MARGIN_M = 1.0
+
+
+@dataclass
+class SiteResult(LocalizationResult):
+    cell: str = ""  # the cell the result is from ("" when no cell could run)
+    cells_tried: tuple[str, ...] = ()
+    chosen_by: str = ""  # "prior", "retrieval" or "prior+retrieval"
+
+
+@dataclass(frozen=True)
+class SiteCounters:
+    """What the site localizer did so far (for diagnostics)."""
+    active_cell: str  # the cell of the last confident pose ("" before the first)
+    loaded: tuple[str, ...]  # least recently used first
+    loads: int
+    evictions: int
+    by_prior: int  # queries that went to the prior's cells
+    by_retrieval: int  # queries that went (also) to retrieval
+    broken: tuple[tuple[str, str], ...]  # (cell, one-line error) of cells that failed to load
+
+
+def _count(name: str, value, lo: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
+        raise InputError(f"{name}: expected an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def prior_position(prior) -> Optional[np.ndarray]:
+    """A 4x4 camera-to-world pose or an (x, y, z) position -> the position (3,), None for None;
+    InputError for anything else or non-finite values."""
+    if prior is None:
+        return None
+    p = np.asarray(prior, dtype=np.float64)
+    if p.shape == (4, 4):
+        p = p[:3, 3]
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"prior: expected a 4x4 pose or an x, y, z position of finite values, "
+                         f"got shape {list(np.shape(prior))}")
+    return p
+
+
+class SiteLocalizer:
+    def __init__(self, site_path, encoder_path=None, device: str = "auto",
+                 max_loaded_cells: int = 4, cells_per_query: int = 2,
+                 min_inliers: Optional[int] = None, image_height: Optional[int] = None,
+                 prior_margin_m: float = DEFAULT_MARGIN_M, solver: Optional[SolverConfig] = None):
+        self.max_loaded_cells = _count("max_loaded_cells", max_loaded_cells)
+        self.cells_per_query = _count("cells_per_query", cells_per_query)
+        check_image_height(image_height)
+        if (isinstance(prior_margin_m, bool) or not isinstance(prior_margin_m, (int, float))
+                or not np.isfinite(prior_margin_m) or prior_margin_m < 0):
+            raise InputError(f"prior_margin_m: expected a number >= 0, got {prior_margin_m!r}")
+        self.root = Path(site_path)
+        self.site = read_site(self.root)
+        self.device = resolve_device(device)
+        self.encoder, self.encoder_sha = load_encoder(encoder_path, self.device)
+        label = site_file(self.root)
+        if self.site.encoder_sha256 != self.encoder_sha:
+            raise InputError(f"{label}: the site was mapped with encoder "
+                             f"{self.site.encoder_sha256[:12]}, but the encoder loaded is "
+                             f"{self.encoder_sha[:12]} (give the site's encoder)")
+        self.cells = {c.name: c for c in self.site.cells if c.status == "done"}
+        if not self.cells:
+            raise InputError(f"{label}: no cell is done (map the site again to finish it)")
+        if self.site.retrieval is None:
+            raise InputError(f"{label}: the site has no retrieval file (map it again)")
+        self.retrieval = RetrievalIndex.load(self.root / self.site.retrieval,
+                                             [c.name for c in self.site.cells], self.encoder_sha)
+        self._names = list(self.cells)
+        self._lo = np.array([self.cells[n].bounds_min for n in self._names], np.float64)
+        self._hi = np.array([self.cells[n].bounds_max for n in self._names], np.float64)
+        self._centre = np.array([self.cells[n].centre for n in self._names], np.float64)
+        self.margin = float(prior_margin_m)
+        self.image_height = int(image_height) if image_height else None
+        self.min_inliers, self.solver = min_inliers, solver
+        self._loaded: "OrderedDict[str, Localizer]" = OrderedDict()
+        self._lock = threading.Lock()  # the counters, read from another thread
+        self.broken: dict[str, str] = {}
+        self.loads = self.evictions = self.by_prior = self.by_retrieval = 0
+        self.active_cell = ""
+        self._prior: Optional[np.ndarray] = None
+
+    # ----- the prior -----
+    @property
+    def prior(self) -> Optional[np.ndarray]:
+        return self._prior
+
+    def set_prior(self, prior) -> None:
+        """Where the camera is believed to be (a 4x4 pose or a position); None clears it."""
+        self._prior = prior_position(prior)
+
+    def clear_prior(self) -> None:
+        """The next query searches the whole site by retrieval."""
+        self._prior = None
+
+    def cells_near(self, position) -> list[str]:
+        """The done cells whose bounds grown by the margin contain `position`, nearest centre
+        first (all of them; a query runs the first cells_per_query)."""
+        p = prior_position(position)
+        inside = np.all((self._lo - self.margin <= p) & (p <= self._hi + self.margin), axis=1)
+        idx = np.flatnonzero(inside)
+        order = idx[np.argsort(np.linalg.norm(self._centre[idx] - p, axis=1), kind="stable")]
+        return [self._names[i] for i in order]
+
+    # ----- cells -----
+    def loaded_cells(self) -> tuple[str, ...]:
+        with self._lock:
+            return tuple(self._loaded)
+
+    def cell(self, name: str) -> Optional[Localizer]:
+        """The cell's localizer (loaded now if needed, evicting the least recently used one
+        beyond the cap); None for a cell whose map failed its check."""
+        with self._lock:
+            loc = self._loaded.get(name)
+            if loc is not None:
+                self._loaded.move_to_end(name)
+                return loc
+            if name in self.broken:
+                return None
+            if len(self._loaded) >= self.max_loaded_cells:
+                while len(self._loaded) >= self.max_loaded_cells:
+                    self._loaded.popitem(last=False)
+                    self.evictions += 1
+                release_memory()
+        try:
+            checked = check_cell_map(self.site, self.cells[name])
+            loc = Localizer.from_checked(checked, self.encoder, self.encoder_sha, self.device,
+                                         self.min_inliers, self.image_height, self.solver)
+        except InputError as exc:
+            with self._lock:
+                self.broken[name] = str(exc)
+            return None
+        with self._lock:
+            self._loaded[name] = loc
+            self.loads += 1
+        return loc
+
+    def counters(self) -> SiteCounters:
+        with self._lock:
+            return SiteCounters(self.active_cell, tuple(self._loaded), self.loads,
+                                self.evictions, self.by_prior, self.by_retrieval,
+                                tuple(self.broken.items()))
+
+    def diagnostic_values(self) -> list[tuple[str, str]]:
+        """Key / value pairs for the node's /diagnostics."""
+        c = self.counters()
+        return [("site_cells", str(len(self.cells))),
+                ("active_cell", c.active_cell or "none"),
+                ("cells_loaded", ",".join(c.loaded)),
+                ("cell_loads", str(c.loads)), ("cell_evictions", str(c.evictions)),
+                ("queries_by_prior", str(c.by_prior)),
+                ("queries_by_retrieval", str(c.by_retrieval)),
+                ("cells_broken", str(len(c.broken))),
+                ("last_cell_error", c.broken[-1][1] if c.broken else "")]
+
+    # ----- queries -----
+    @torch.no_grad()
+    def _encode(self, grey: np.ndarray) -> torch.Tensor:
+        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
+        feats = self.encoder(x)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize()
+        return feats
+
+    def localize(self, image: np.ndarray, K: np.ndarray, prior=None) -> SiteResult:
+        """The best confident pose among the chosen cells. `prior` (a pose or a position)
+        replaces the stored prior for this query; without either, retrieval chooses."""
+        t0 = time.perf_counter()
+        position = prior_position(prior) if prior is not None else self._prior
+        encoded: dict[int, tuple[torch.Tensor, np.ndarray]] = {}
+        timings = {"encoder_ms": 0.0, "retrieval_ms": 0.0, "cells_ms": 0.0}
+
+        def features(height: int):
+            if height not in encoded:
+                t = time.perf_counter()
+                grey, Ks = query_image(image, K, height)
+                encoded[height] = (self._encode(grey), Ks)
+                timings["encoder_ms"] += 1e3 * (time.perf_counter() - t)
+            return encoded[height]
+
+        retrieval_height = self.image_height or self.retrieval.image_height
+        features(retrieval_height)  # bad input fails here, before any cell loads
+        tried: list[str] = []
+        results: list[tuple[str, LocalizationResult]] = []
+
+        def run(names):
+            t = time.perf_counter()
+            for name in names:
+                tried.append(name)
+                loc = self.cell(name)
+                if loc is not None:
+                    feats, Ks = features(loc.image_height)
+                    results.append((name, loc.localize_features(feats, Ks)))
+            timings["cells_ms"] += 1e3 * (time.perf_counter() - t)
+
+        how = []
+        if position is not None:
+            run(self.cells_near(position)[:self.cells_per_query])
+            how.append("prior")
+        if not any(r.ok for _, r in results):
+            t = time.perf_counter()
+            desc = self.retrieval.describe(features(retrieval_height)[0])
+            allowed = [n for n in self._names if n not in tried and n not in self.broken]
+            chosen = [n for n, _ in self.retrieval.top_cells(desc, self.cells_per_query, allowed)]
+            timings["retrieval_ms"] = 1e3 * (time.perf_counter() - t)
+            run(chosen)
+            how.append("retrieval")
+        with self._lock:
+            self.by_prior += "prior" in how
+            self.by_retrieval += "retrieval" in how
+        total = 1e3 * (time.perf_counter() - t0)
+        if not results:
+            return SiteResult(False, None, 0, None, total, timings, -1, "", tuple(tried),
+                              "+".join(how))
+        cell, best = max(results, key=lambda nr: (nr[1].ok, nr[1].inliers))
+        if best.ok:
+            with self._lock:
+                self.active_cell = cell
+        return SiteResult(best.ok, best.pose, best.inliers, best.covariance, total,
+                          {**best.timings, **timings}, best.head, cell, tuple(tried),
+                          "+".join(how))

@@ -1,0 +1,234 @@
+"""The site localizer (site/localizer.py) on the tests' three-room site (conftest `tiny_site`):
+retrieval picks the room's cell, a prior picks the cells around it, the loaded cells stay within
+their cap, one encoder serves every cell, and a bad cell or site is refused in one line."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from acesel_ros.core import localizer as core_localizer
+from acesel_ros.core.encoder import DEFAULT_WEIGHTS, FastEncoder, load_encoder, save_encoder
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.mapcheck import check_map
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.site import localizer as site_localizer
+from acesel_ros.site.localizer import SiteLocalizer, SiteResult
+
+pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
+    f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"))
+
+
+@pytest.fixture(scope="module")
+def queries(tiny_site):
+    """Per room, its query frames."""
+    frames = read_ace_folder(tiny_site.scene, "test")
+    rooms = range(len(tiny_site.cells))
+    return [[f for f in frames if tiny_site.room_of(f.name) == r] for r in rooms]
+
+
+def _loc(tiny_site, **kw):
+    return SiteLocalizer(tiny_site.site, device="cpu", **kw)
+
+
+def test_without_a_prior_retrieval_finds_each_rooms_cell_and_the_pose(tiny_site, queries):
+    loc = _loc(tiny_site, max_loaded_cells=4, cells_per_query=2)
+    errors = []
+    for room, frames in enumerate(queries):
+        for f in frames[:3]:
+            r = loc.localize(f.load_image(), f.K)
+            assert isinstance(r, SiteResult) and r.chosen_by == "retrieval"
+            assert r.ok and r.cell == tiny_site.cells[room], (f.name, r.cell, r.inliers)
+            assert r.cells_tried[0] == tiny_site.cells[room] and len(r.cells_tried) == 2
+            assert loc.active_cell == r.cell
+            errors.append(pose_error(r.pose, f.pose)[1])
+            assert r.covariance.shape == (6, 6) and r.time_ms > 0
+            assert {"encoder_ms", "retrieval_ms", "cells_ms", "ransac_ms"} <= set(r.timings)
+    assert np.median(errors) < 0.1, errors
+    c = loc.counters()
+    assert c.by_retrieval == 9 and c.by_prior == 0 and c.loads == 3 and c.evictions == 0
+    assert "c003" not in c.loaded  # the failed cell is never loaded
+
+
+def test_one_encoder_serves_every_cell_and_the_query_is_encoded_once(tiny_site, queries,
+                                                                     monkeypatch):
+    loc = _loc(tiny_site, cells_per_query=3)
+    calls = []
+    encode = loc._encode
+    monkeypatch.setattr(loc, "_encode", lambda grey: calls.append(grey.shape) or encode(grey))
+    f = queries[1][0]
+    r = loc.localize(f.load_image(), f.K)
+    assert r.ok and len(r.cells_tried) == 3 and calls == [(240, 320)]
+    for name in loc.loaded_cells():
+        assert loc.cell(name).encoder is loc.encoder
+
+
+def test_the_loaded_cells_never_exceed_the_cap_and_loads_are_counted(tiny_site, queries,
+                                                                     monkeypatch):
+    loc = _loc(tiny_site, max_loaded_cells=2, cells_per_query=1)
+    peak = []
+    build = core_localizer.Localizer.from_checked.__func__
+
+    def counting(cls, *a, **kw):
+        peak.append(len(loc.loaded_cells()) + 1)  # the one being built joins those kept
+        return build(cls, *a, **kw)
+
+    monkeypatch.setattr(core_localizer.Localizer, "from_checked", classmethod(counting))
+    walk = [0, 1, 2, 2, 0, 1]  # rooms, in this order
+    for room in walk:
+        f = queries[room][1]
+        r = loc.localize(f.load_image(), f.K)
+        assert r.ok and r.cell == tiny_site.cells[room]
+        assert r.cells_tried == (r.cell,)  # one cell ran, whatever the site's size
+        assert len(loc.loaded_cells()) <= 2
+        assert loc.loaded_cells()[-1] == r.cell  # most recently used last
+    c = loc.counters()
+    # loads: 0, 1, 2 (evicts 0), -, 0 (evicts 1), 1 (evicts 2)
+    assert (c.loads, c.evictions) == (5, 3) and len(peak) == 5 and max(peak) <= 2
+    assert c.loaded == ("c000", "c001")
+    with pytest.raises(InputError, match="max_loaded_cells: expected an integer >= 1"):
+        _loc(tiny_site, max_loaded_cells=0)
+    with pytest.raises(InputError, match="cells_per_query"):
+        _loc(tiny_site, cells_per_query=True)
+
+
+def test_a_prior_picks_the_cells_around_it_and_retrieval_takes_over_where_they_fail(
+        tiny_site, queries, monkeypatch):
+    loc = _loc(tiny_site, cells_per_query=2)
+    f2 = queries[2][0]
+    assert loc.cells_near(f2.pose) == ["c002"]
+    assert loc.cells_near([8.0, 2.5, 1.4]) == []  # between two rooms, beyond the margin
+    assert loc.cells_near([5.2, 2.5, 1.4]) == ["c000"]  # outside the cameras, inside the margin
+
+    def no_retrieval(*a, **kw):
+        raise AssertionError("retrieval ran although the prior's cell localized")
+
+    with monkeypatch.context() as m:
+        m.setattr(loc.retrieval, "top_cells", no_retrieval)
+        loc.set_prior(f2.pose)
+        r = loc.localize(f2.load_image(), f2.K)
+        assert r.ok and r.cell == "c002" and r.cells_tried == ("c002",) and r.chosen_by == "prior"
+        assert loc.loaded_cells() == ("c002",)
+        # an explicit prior for one query, the stored one stays
+        f0 = queries[0][0]
+        r = loc.localize(f0.load_image(), f0.K, prior=f0.pose[:3, 3])
+        assert r.ok and r.cells_tried == ("c000",) and loc.prior is not None
+        np.testing.assert_allclose(loc.prior, f2.pose[:3, 3])
+    # a prior in room 0 for an image of room 1: the prior's cell fails, retrieval finds room 1
+    f1 = queries[1][0]
+    loc.set_prior(queries[0][0].pose)
+    r = loc.localize(f1.load_image(), f1.K)
+    assert r.ok and r.cell == "c001" and r.chosen_by == "prior+retrieval"
+    assert r.cells_tried[0] == "c000" and r.cells_tried[1] == "c001"
+    assert "c000" not in r.cells_tried[1:]  # retrieval does not try a cell again
+    # no cell around the prior: retrieval alone
+    loc.set_prior([8.0, 2.5, 1.4])
+    r = loc.localize(f1.load_image(), f1.K)
+    assert r.ok and r.cell == "c001" and r.chosen_by == "prior+retrieval"
+    loc.clear_prior()
+    assert loc.prior is None and loc.localize(f1.load_image(), f1.K).chosen_by == "retrieval"
+    with pytest.raises(InputError, match="prior: expected a 4x4 pose or an x, y, z position"):
+        loc.set_prior([1.0, np.nan, 0.0])
+    c = loc.counters()
+    assert c.by_prior == 4 and c.by_retrieval == 3
+
+
+def test_a_broken_cell_map_is_set_aside_and_the_other_cells_go_on(tiny_site, queries, tmp_path):
+    site = tmp_path / "site"
+    shutil.copytree(tiny_site.site, site)
+    (site / "cells" / "c001.acesel").write_bytes(b"not a map at all" * 8)
+    loc = SiteLocalizer(site, device="cpu", cells_per_query=1)
+    f = queries[1][0]
+    r = loc.localize(f.load_image(), f.K)
+    assert not r.ok and r.cells_tried == ("c001",)
+    assert list(loc.broken) == ["c001"]
+    want = f"{site / 'site.json'}: cell c001: map cells/c001.acesel: "
+    assert loc.broken["c001"].startswith(want)
+    values = dict(loc.diagnostic_values())
+    assert values["cells_broken"] == "1" and "c001" in values["last_cell_error"]
+    # not tried again: retrieval goes to the next cell
+    r = loc.localize(f.load_image(), f.K)
+    assert r.cells_tried == ("c000",) or r.cells_tried == ("c002",)
+    g = queries[2][0]
+    r = loc.localize(g.load_image(), g.K)
+    assert r.ok and r.cell == "c002"
+    assert values["site_cells"] == "3"
+    assert set(loc.loaded_cells()) <= {"c000", "c002"}
+    assert loc.counters().loads == len(loc.loaded_cells())  # the broken one never counts
+
+
+def test_bad_sites_and_bad_queries_are_refused_in_one_line(tiny_site, tmp_path):
+    other = tmp_path / "other.safetensors"
+    save_encoder(FastEncoder(), other)
+    with pytest.raises(InputError, match=r"site.json: the site was mapped with encoder \w+, "
+                                         r"but the encoder loaded is"):
+        SiteLocalizer(tiny_site.site, encoder_path=other, device="cpu")
+    site = tmp_path / "site"
+    shutil.copytree(tiny_site.site, site)
+    manifest = json.loads((site / "site.json").read_text())
+    for c in manifest["cells"]:
+        c["status"] = "failed" if c["status"] == "done" else c["status"]
+    (site / "site.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="no cell is done"):
+        SiteLocalizer(site, device="cpu")
+    (site / "retrieval.safetensors").write_bytes(b"\x00" * 20)
+    manifest["cells"][0]["status"] = "done"
+    (site / "site.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=f"retrieval file {site / 'retrieval.safetensors'}: "):
+        SiteLocalizer(site, device="cpu")
+    loc = SiteLocalizer(tiny_site.site, device="cpu")
+    with pytest.raises(InputError, match="K: invalid intrinsics"):
+        loc.localize(np.zeros((240, 320), np.uint8), np.zeros((3, 3)))
+    assert loc.counters().loads == 0  # refused before any cell loads
+
+
+def test_a_localizer_from_a_checked_map_with_a_shared_encoder_is_the_localizer(tiny_site,
+                                                                               queries):
+    """core/localizer.py: from_checked + localize_features give what the file constructor and
+    localize give; a map of another encoder is refused."""
+    path = tiny_site.site / "cells" / "c000.acesel"
+    plain = core_localizer.Localizer(path, device="cpu")
+    enc, sha = load_encoder(None, "cpu")
+    shared = core_localizer.Localizer.from_checked(check_map(path), enc, sha, "cpu")
+    assert shared.encoder is enc
+    f = queries[0][2]
+    a, b = plain.localize(f.load_image(), f.K), shared.localize(f.load_image(), f.K)
+    assert a.ok and b.ok and a.inliers == b.inliers and a.head == b.head
+    np.testing.assert_allclose(a.pose, b.pose)
+    grey, Ks = core_localizer.query_image(f.load_image(), f.K, shared.image_height)
+    c = shared.localize_features(shared.encode(grey), Ks)
+    np.testing.assert_allclose(c.pose, a.pose)
+    assert c.timings["encoder_ms"] == 0.0 and a.timings["encoder_ms"] > 0
+    with pytest.raises(InputError, match="made with encoder"):
+        core_localizer.Localizer.from_checked(check_map(path), enc, "0" * 64, "cpu")
+    assert site_localizer.prior_position(np.eye(4)).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_the_commands_take_a_site_folder(tiny_site, tmp_path):
+    """acesel-localize and acesel-evaluate --map SITE: every room's queries localize in its own
+    cell; a broken site is exit status 2 with one line."""
+    from mapped_scene import run_cli
+
+    out = tmp_path / "poses.csv"
+    r = run_cli("localize", tiny_site.scene, "--map", tiny_site.site, "--output", out,
+                "--device", "cpu", "--quiet", timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = out.read_text().splitlines()
+    assert len(rows) == 1 + 18 and sum(line.split(",")[1] == "1" for line in rows[1:]) >= 16
+    assert "localized" in r.stdout and "site: poses per cell: c000 " in r.stdout, r.stdout
+    r = run_cli("evaluate", tiny_site.scene, "--map", tiny_site.site, "--device", "cpu",
+                "--output", tmp_path / "eval.csv", "--quiet", timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "| frames localized |" in r.stdout and "c001" in r.stdout and "c002" in r.stdout
+    lines = (tmp_path / "eval.csv").read_text().splitlines()
+    cm = [float(line.split(",")[-1]) for line in lines[1:] if line.split(",")[1] == "1"]
+    assert len(cm) >= 16 and np.median(cm) < 10.0, cm
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_site.site, bad)
+    (bad / "site.json").write_text('{"format": "acesel-site", "format_version": 9}')
+    r = run_cli("localize", tiny_site.scene, "--map", bad, "--output", out, "--quiet")
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "format_version" in lines[0], r.stderr

@@ -1,0 +1,159 @@
+"""The localizer node with `map_path` a site folder (the tests' three-room site, conftest
+`tiny_site`): the real node process over DDS follows a walk from one room's cell into the next
+and reports the active cell and the cell loads in /diagnostics; in this process, the published
+pose becomes the site's prior and `~/relocalize` clears it."""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+
+from acesel_ros.core.encoder import DEFAULT_WEIGHTS
+from acesel_ros.core.geometry import pose_error
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.io.camera_info import camera_model_from_msg
+from acesel_ros.io.pose import pose_to_matrix
+from acesel_ros.io.stamp import stamp_to_ns
+from acesel_ros.ros.localizer_node import LocalizerNode, _Job
+from acesel_ros.site.localizer import SiteLocalizer
+
+from ros_harness import (DOMAIN_ID, Client, NodeProcess, camera_info_msg, image_msg, node_env,
+                         stamp, unique_namespace, wait_until)
+
+pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
+    f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"))
+
+PER_ROOM = 3  # query frames of each room the walk passes
+
+
+@pytest.fixture(scope="module")
+def walk(tiny_site):
+    """Query frames of room 0, then of room 1."""
+    frames = read_ace_folder(tiny_site.scene, "test")
+    rooms = [[f for f in frames if tiny_site.room_of(f.name) == room] for room in (0, 1)]
+    return rooms[0][:PER_ROOM] + rooms[1][:PER_ROOM]
+
+
+def _msgs(f, t):
+    img = f.load_image()
+    h, w = img.shape[:2]
+    return camera_info_msg(f.K, w, h, d=[0.0] * 5), image_msg(img, "mono8" if img.ndim == 2
+                                                              else "rgb8", t)
+
+
+def _diag(client) -> dict:
+    with client.lock:
+        st = client.diagnostics[-1] if client.diagnostics else None
+    return {} if st is None else {kv.key: kv.value for kv in st.values}
+
+
+def test_the_node_follows_a_walk_from_one_cell_into_the_next(tiny_site, walk, tmp_path):
+    ns = unique_namespace()
+    cmd = [sys.executable, "-m", "acesel_ros.ros.localizer_node", "--ros-args", "-r",
+           f"__ns:={ns}", "-p", f"map_path:={tiny_site.site}", "-p", "device:=cpu",
+           "-p", "max_rate_hz:=0.0", "-p", "map_frame:=site"]
+    proc = NodeProcess(cmd, node_env(tmp_path / "ros_log"))
+    client = None
+    try:
+        assert proc.wait_log("ready:", 90), proc.log
+        client = Client(ns)
+        assert client.wait_subscribers(15), proc.log
+        seen = {}
+        for i, f in enumerate(walk):
+            t = stamp(100 + i)
+            info, img = _msgs(f, t)
+            assert client.publish_until([(client.info_pub, info), (client.image_pub, img)],
+                                        lambda: stamp_to_ns(t) in client.stamps_ns(), 20.0,
+                                        period=1.0), f"{f.name}: no pose\n{proc.log}"
+            with client.lock:
+                m = next(p for p in client.poses if stamp_to_ns(p.header.stamp) == stamp_to_ns(t))
+            assert m.header.frame_id == "site"
+            seen[f.name] = pose_error(pose_to_matrix(m.pose), f.pose)[1]
+            room = tiny_site.room_of(f.name)
+            want = tiny_site.cells[room]
+            assert wait_until(lambda: _diag(client).get("active_cell") == want, 5.0), \
+                (f.name, _diag(client))
+            if i == PER_ROOM - 1:  # the room's later frames went to the prior's cell
+                assert wait_until(lambda: int(_diag(client).get("queries_by_prior", 0))
+                                  >= PER_ROOM - 1, 5.0), _diag(client)
+        assert np.median(list(seen.values())) < 0.1, seen
+        assert wait_until(lambda: int(_diag(client).get("poses_published", 0)) >= len(walk), 5.0)
+        values = _diag(client)
+        assert int(values["cell_loads"]) >= 2 and values["cell_evictions"] == "0"
+        assert values["site_cells"] == "3" and values["cells_broken"] == "0"
+        # the first image of room 1 found its cell by retrieval after the prior's cell failed
+        assert int(values["queries_by_retrieval"]) >= 2, values
+        with client.lock:
+            hw = client.diagnostics[-1].hardware_id
+        assert hw == tiny_site.site.name
+        rc, seconds = proc.interrupt(timeout=5.0)
+        assert rc == 0, proc.log
+    finally:
+        if client is not None:
+            client.close()
+        proc.stop()
+
+
+@pytest.fixture
+def site_node(tiny_site):
+    """A LocalizerNode in this process (own Context, not spun) configured and activated on the
+    site, with base_frame set so that ~/relocalize is served."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = LocalizerNode(context=ctx, namespace=unique_namespace(), parameter_overrides=[
+        Parameter("map_path", value=str(tiny_site.site)), Parameter("device", value="cpu"),
+        Parameter("max_rate_hz", value=0.0), Parameter("base_frame", value="base_link"),
+        Parameter("relocalize_timeout_s", value=0.1)])
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_failure
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _process(node, f, sec):
+    info, img = _msgs(f, stamp(sec))
+    node._process(_Job(img, False, camera_model_from_msg(info), time.monotonic(),
+                       node._generation))
+
+
+def test_the_published_pose_is_the_prior_and_relocalize_clears_it(site_node, walk):
+    from std_srvs.srv import Trigger
+
+    node = site_node
+    loc = node.localizer
+    assert isinstance(loc, SiteLocalizer) and loc.prior is None
+    _process(node, walk[0], 10)
+    assert node.stats.totals["published"] == 1
+    np.testing.assert_allclose(loc.prior, walk[0].pose[:3, 3], atol=0.1)
+    _process(node, walk[1], 11)
+    assert loc.counters().by_prior == 1
+    values = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
+    # the first query ran retrieval's two cells, the second only the prior's
+    assert values["active_cell"] == "c000" and values["cell_loads"] == "2"
+    assert values["queries_by_prior"] == "1" and values["queries_by_retrieval"] == "1"
+    # ~/relocalize: no prior, so the next query searches the whole site
+    response = node._on_relocalize(Trigger.Request(), Trigger.Response())
+    assert response.success is False and "no pose passed the gate" in response.message
+    assert loc.prior is None
+    _process(node, walk[2], 12)
+    assert loc.counters().by_retrieval == 2 and loc.counters().by_prior == 1
+    # a pose the gate does not pass is no prior
+    node.localizer.clear_prior()
+    node._gate.config = replace(node._gate.config, min_inliers=10**6)
+    _process(node, walk[-1], 13)
+    assert loc.prior is None and loc.active_cell == "c001"
+    # activation clears it too
+    loc.set_prior(walk[0].pose)
+    assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    assert loc.prior is None

@@ -1,0 +1,220 @@
+"""Global retrieval of a site's cells (site/retrieval.py): the descriptor, the file and its checks,
+and that the frames of each room of the tests' tiny site (conftest `tiny_site`) find their own
+cell."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from acesel_ros.core import mapfile
+from acesel_ros.core.encoder import DEFAULT_WEIGHTS, load_encoder
+from acesel_ros.core.errors import InputError
+from acesel_ros.core.frames import Frame
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.site import retrieval as R
+from acesel_ros.site.manifest import read_site
+
+needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
+    f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"))
+
+CELLS = ["c000", "c001", "c002", "c003"]
+
+
+# ----- the descriptor -----
+def test_gem_is_the_power_mean_of_the_rectified_features_at_unit_length():
+    f = torch.zeros(1, 4, 2, 3)
+    f[0, 0] = 2.0  # constant channel: its power mean is the constant
+    f[0, 1, 0, 0] = 3.0  # one cell of six: (27 / 6) ** (1/3)
+    f[0, 2] = -5.0  # negative: rectified away
+    v = R.gem(f)
+    want = np.array([2.0, (27 / 6) ** (1 / 3), 0.0, 0.0])
+    want /= np.linalg.norm(want)
+    np.testing.assert_allclose(v, want, atol=1e-5)
+    assert v.dtype == np.float32 and abs(np.linalg.norm(v) - 1) < 1e-6
+
+
+def test_projection_is_the_pca_of_the_frames_and_keeps_their_order():
+    rng = np.random.default_rng(0)
+    basis = np.linalg.qr(rng.normal(size=(512, 3)))[0].T  # 3 directions carry the data
+    z = rng.normal(size=(40, 3))
+    z = np.linalg.qr(z - z.mean(0))[0]  # uncorrelated, zero-mean columns
+    x = 0.3 + (z * [5.0, 2.0, 1.0]) @ basis + 1e-4 * rng.normal(size=(40, 512))
+    p = R.fit_projection(x, dims=3)
+    assert p.dims == 3 and p.matrix.shape == (3, 512)
+    # the directions are the data's, strongest first
+    np.testing.assert_allclose(np.abs(p.matrix @ basis.T), np.eye(3), atol=0.02)
+    d = p.apply(x)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-5)
+    assert p.apply(x[0]).shape == (3,)
+    # D is bounded by the frames' rank; too few frames: no projection at all
+    assert R.fit_projection(x[:10], dims=128).dims == 9
+    ident = R.fit_projection(x[:R.MIN_PCA_FRAMES - 1])
+    np.testing.assert_array_equal(ident.matrix, np.eye(512, dtype=np.float32))
+
+
+# ----- the site's frames -----
+@pytest.fixture(scope="module")
+def index(tiny_site):
+    _, sha = load_encoder(None, "cpu")
+    manifest = read_site(tiny_site.site)
+    return R.RetrievalIndex.load(tiny_site.site / manifest.retrieval,
+                                 [c.name for c in manifest.cells], sha), sha
+
+
+def _descriptors(idx, frames):
+    enc, _ = load_encoder(None, "cpu")
+    return [idx.describe(R.encode_image(enc, torch.device("cpu"), f.load_image(), f.K,
+                                        idx.image_height)) for f in frames]
+
+
+@needs_encoder
+def test_the_frames_of_each_room_retrieve_their_own_cell(tiny_site, index):
+    idx, _ = index
+    queries = read_ace_folder(tiny_site.scene, "test")
+    mapping = read_ace_folder(tiny_site.scene, "train")[::6]
+    assert idx.frames == len(read_ace_folder(tiny_site.scene, "train"))
+    assert idx.image_height == 240 and idx.projection.dims <= R.MAX_DIMS
+    for f, d in zip(queries + mapping, _descriptors(idx, queries + mapping)):
+        top = idx.top_cells(d, 3)
+        own = tiny_site.cells[tiny_site.room_of(f.name)]
+        assert top[0][0] == own, (f.name, top)
+        # three distinct cells, best first; the failed cell holds no frame and never comes
+        assert [c for c, _ in top] == list(dict.fromkeys(c for c, _ in top))
+        assert len(top) == 3 and "c003" not in {c for c, _ in top}
+        assert top[0][1] >= top[1][1] >= top[2][1]
+        if f.name.startswith(f"r{tiny_site.room_of(f.name)}_map_"):
+            assert top[0][1] > 0.999  # a mapping frame finds itself
+        # `allowed` keeps to the cells given
+        others = [c for c in tiny_site.cells if c != own]
+        assert [c for c, _ in idx.top_cells(d, 2, allowed=others)] != [] and \
+            own not in {c for c, _ in idx.top_cells(d, 2, allowed=others)}
+    assert idx.top_cells(d, 0) == []
+    assert idx.top_cells(d, 5, allowed=[]) == []
+
+
+def test_membership_follows_the_cells_of_each_frame_with_overlap(tmp_path):
+    """A frame held by two cells ranks both; cells of the file map to the site's names."""
+    frames = []
+    rng = np.random.default_rng(1)
+    for i in range(12):
+        img = (rng.random((64, 80)) * 255).astype(np.uint8)
+        pose = np.eye(4)
+        pose[0, 3] = i
+        frames.append(Frame(f"f{i}", np.array([[60.0, 0, 40], [0, 60, 32], [0, 0, 1]]), pose,
+                            lambda im=img: im))
+    cells = [["b"] if i < 6 else ["a"] for i in range(12)]
+    cells[5] = ["b", "a"]
+    enc = tmp_path / "enc.safetensors"
+    from acesel_ros.core.encoder import FastEncoder, save_encoder
+    torch.manual_seed(0)
+    save_encoder(FastEncoder(), enc)
+    path = R.write_retrieval(tmp_path, frames, cells, enc, "cpu", 64)
+    assert path == tmp_path / R.FILE_NAME
+    _, sha = load_encoder(enc, "cpu")
+    idx = R.RetrievalIndex.load(path, ["a", "b", "z"], sha)
+    assert idx.cell_names == ("a", "b", "z")
+    assert [sorted(idx.cell_names[c] for c in fc) for fc in idx.frame_cells][4:7] == \
+        [["b"], ["a", "b"], ["a"]]
+    np.testing.assert_allclose(idx.centres[:, 0], np.arange(12))
+    d = idx.descriptors[5]
+    assert {c for c, _ in idx.top_cells(d, 2)} == {"a", "b"}
+    assert idx.top_cells(d, 2)[0][1] == pytest.approx(1.0, abs=1e-3)
+
+
+# ----- untrusted files -----
+def _rewrite(src, dst, tensors=None, drop=(), meta=None):
+    t, m = mapfile.load_tensors(src)
+    t = {k: v for k, v in t.items() if k not in drop}
+    t.update(tensors or {})
+    m = json.loads(m["acesel"])
+    m.update(meta or {})
+    mapfile.save_tensors(dst, t, {"acesel": json.dumps(m)})
+    return dst
+
+
+def _tiny_file(tmp_path):
+    frames = [Frame(f"f{i}", np.array([[60.0, 0, 40], [0, 60, 32], [0, 0, 1]]), np.eye(4),
+                    lambda i=i: np.full((64, 80), 10 * i, np.uint8)) for i in range(12)]
+    from acesel_ros.core.encoder import FastEncoder, save_encoder
+    enc = tmp_path / "enc.safetensors"
+    save_encoder(FastEncoder(), enc)
+    path = R.write_retrieval(tmp_path / "good", frames, [["a"]] * 6 + [["b"]] * 6, enc, "cpu", 64)
+    return path, load_encoder(enc, "cpu")[1]
+
+
+BAD = [
+    ("nan", dict(tensors={R.DESCRIPTORS: torch.full((12, 11), float("nan"), dtype=torch.float16)}),
+     "tensor descriptors holds non-finite"),
+    ("long", dict(tensors={R.DESCRIPTORS: torch.ones(12, 11, dtype=torch.float16)}),
+     "tensor descriptors holds a row of length"),
+    ("dtype", dict(tensors={R.MEMBERSHIP: torch.zeros(12, 2, dtype=torch.int64)}),
+     "tensor membership has dtype I64"),
+    ("frame", dict(tensors={R.MEMBERSHIP: torch.tensor([[12, 0]], dtype=torch.int32)}),
+     "tensor membership names frame 12, out of range 0..11"),
+    ("cell", dict(tensors={R.MEMBERSHIP: torch.tensor([[0, 2]], dtype=torch.int32)}),
+     "tensor membership names cell 2, out of range 0..1"),
+    ("negative", dict(tensors={R.MEMBERSHIP: torch.tensor([[-1, 0]], dtype=torch.int32)}),
+     "tensor membership names frame -1"),
+    ("centres", dict(tensors={R.CENTRES: torch.zeros(11, 3)}),
+     "tensor centres has shape [11, 3], expected [12, 3]"),
+    ("projection", dict(tensors={R.PROJECTION: torch.zeros(11, 256)}),
+     "tensor projection.matrix has shape [11, 256], expected [11, 512]"),
+    ("missing", dict(drop=(R.MEAN,)), "tensor projection.mean is missing"),
+    ("extra", dict(tensors={"x": torch.zeros(1)}), "unexpected tensor x"),
+    ("wide", dict(tensors={R.DESCRIPTORS: torch.ones(12, 513, dtype=torch.float16)}),
+     "tensor descriptors has shape [12, 513]"),
+    ("unknown", dict(meta={"cells": ["a", "q"]}), "cells names 'q', which the site does not have"),
+    ("sha", dict(meta={"encoder_sha256": "0" * 64}), "made with encoder 000000000000"),
+    ("format", dict(meta={"format": "acesel-map"}), "format 'acesel-map'"),
+    ("version", dict(meta={"format_version": 2}), "format_version 2 is not supported"),
+    ("height", dict(meta={"image_height": 0}), "image_height 0 is out of range"),
+    ("cells", dict(meta={"cells": ["a", "a"]}), "cells must be 1.."),
+]
+
+
+@pytest.mark.parametrize("case,change,message", BAD, ids=[b[0] for b in BAD])
+def test_a_bad_retrieval_file_is_refused_in_one_line_naming_file_and_tensor(tmp_path, case,
+                                                                             change, message):
+    good, sha = _tiny_file(tmp_path)
+    assert R.RetrievalIndex.load(good, ["a", "b"], sha).frames == 12
+    bad = _rewrite(good, tmp_path / f"{case}.safetensors", **change)
+    with pytest.raises(InputError) as e:
+        R.RetrievalIndex.load(bad, ["a", "b"], sha)
+    text = str(e.value)
+    assert text.startswith(f"retrieval file {bad}: ") and "\n" not in text, text
+    assert message in text, text
+
+
+def test_too_many_frames_are_refused_from_the_header_and_a_cut_file_in_one_line(tmp_path):
+    good, sha = _tiny_file(tmp_path)
+    n = R.MAX_FRAMES + 1
+    big = _rewrite(good, tmp_path / "big.safetensors",
+                   tensors={R.DESCRIPTORS: torch.ones(n, 1, dtype=torch.float16)})
+    with pytest.raises(InputError, match=rf"tensor descriptors has shape \[{n}, 1\]"):
+        R.RetrievalIndex.load(big, ["a", "b"], sha)
+    cut = tmp_path / "cut.safetensors"
+    cut.write_bytes(good.read_bytes()[:-100])
+    with pytest.raises(InputError, match=f"retrieval file {cut}: truncated"):
+        R.RetrievalIndex.load(cut, ["a", "b"], sha)
+    with pytest.raises(InputError, match="no such file"):
+        R.RetrievalIndex.load(tmp_path / "none.safetensors", ["a"], sha)
+
+
+def test_a_failed_write_leaves_the_previous_file(tmp_path):
+    good, _ = _tiny_file(tmp_path)
+    before = good.read_bytes()
+
+    def broken():
+        raise OSError("disk gone")
+
+    frames = [Frame("f0", np.array([[60.0, 0, 40], [0, 60, 32], [0, 0, 1]]), np.eye(4),
+                    lambda: np.zeros((64, 80), np.uint8)),
+              Frame("f1", np.eye(3), np.eye(4), broken)]
+    with pytest.raises(OSError, match="disk gone"):
+        R.write_retrieval(good.parent, frames, [["a"], ["a"]], tmp_path / "enc.safetensors",
+                          "cpu", 64)
+    assert good.read_bytes() == before
+    assert sorted(p.name for p in good.parent.iterdir()) == [R.FILE_NAME]
