@@ -196,7 +196,7 @@ def test_encoder_interface_and_roundtrip(tmp_path):
 def test_presets_and_bad_config():
     assert preset("paper").buffer_size == 8_000_000 and preset("paper").batch_size == 5120
     assert preset("cpu", sampling={"strategy": "edge"}).sampling.strategy == "edge"
-    # cpu_wide (auto's choice without depth) is cpu with 3x the buffer, 3x the iterations and the
+    # cpu_wide is cpu with 3x the buffer, 3x the iterations and the
     # paper's head width, nothing else; the lab's cpu_long is it with cpu's head width
     from acesel_lab.presets import preset as lab_preset
     short, wide = preset("cpu").to_dict(), preset("cpu_wide").to_dict()
@@ -210,37 +210,54 @@ def test_presets_and_bad_config():
     from acesel_ros.cli.map import build_parser
     from acesel_ros.core.config import resolve_preset
     assert build_parser().parse_args(["in", "--output", "m"]).preset == "auto"
-    assert (resolve_preset("auto", True), resolve_preset("auto", False)) == ("budget", "cpu_wide")
-    assert resolve_preset("cpu", True) == resolve_preset("cpu", False) == "cpu"
+    assert (resolve_preset("auto"), resolve_preset("cpu"), resolve_preset("cpu_wide")) == ("budget", "cpu", "cpu_wide")
+    assert preset("budget").pose_depth.enabled and not preset("cpu_wide").pose_depth.enabled
     with pytest.raises(InputError, match="preset"):
         preset("fast")
-    with pytest.raises(InputError, match="preset: 'auto' stands for a preset chosen from the input"):
+    with pytest.raises(InputError, match="preset: 'auto' is a name for 'budget'"):
         preset("auto")
     with pytest.raises(InputError, match="sampling"):
         preset("cpu", sampling={"strategy": "best"})
 
 
-def test_acesel_map_auto_takes_budget_with_depth_and_cpu_wide_without(tmp_path, capsys):
-    """The default preset on the same tiny room: with its depth the map is `budget`'s (a memory,
-    a 256-wide head, a time budget), with --no-depth `cpu_wide`'s (512 wide, a fixed schedule,
-    no memory); --set and --minutes apply to whichever is chosen, and a bad value is refused
-    before the input is read."""
+def test_acesel_map_default_is_budget_with_and_without_depth(tmp_path, capsys, monkeypatch):
+    """The default preset on the same tiny room, with its depth and with --no-depth: both maps
+    are `budget`'s (a memory, a 256-wide head, a time budget); without depth the frames' depth
+    is recovered from the poses and labels memory rows as a depth camera's would (the sweep
+    itself is test_pose_depth's: here its answer is replaced by a known depth of 2 m on the
+    left half of each frame, too small a room for the sweep to find much); --set and --minutes
+    apply, and a bad value is refused before the input is read."""
     from acesel_lab.scenes.synthetic import generate_scene
     from acesel_ros.cli.map import main as map_main
+    from acesel_ros.core import trainer
     from acesel_ros.core.mapcheck import check_map
+    from acesel_ros.core.pose_depth import RecoveredDepth
+
+    def half_known(frames, *args, **kwargs):
+        depths = [np.zeros(f.grey.shape, np.float32) for f in frames]
+        for d in depths:
+            d[:, : d.shape[1] // 2] = 2.0
+        return RecoveredDepth(depths, 100, 50, 0.5, 32.0, 0.1)
+    monkeypatch.setattr(trainer, "recover_depth", half_known)
 
     scene = generate_scene(tmp_path / "s", seed=6, n_train=8, n_test=1, height=120)
     small = ["--set", "image_height=120", "--set", "buffer_size=20000", "--set", "max_iterations=20",
              "--set", "attention_iterations=5", "--set", "memory_rows=2000", "--minutes", "0.4"]
     assert map_main([str(scene), "--output", str(tmp_path / "d.acesel"), *small]) == 0
-    assert "preset auto: budget, as the input has depth" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "preset budget" in out and "recovered from the poses" not in out
     assert map_main([str(scene), "--output", str(tmp_path / "rgb.acesel"), "--no-depth", *small]) == 0
-    assert "preset auto: cpu_wide, as the input has no depth" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "preset budget" in out and "depth recovered from the poses for" in out
     d, rgb = (check_map(tmp_path / f"{n}.acesel").metadata for n in ("d", "rgb"))
-    assert (d["head_width"], d["config"]["memory_rows"], d["config"]["whiten_dims"]) == (256, 2000, 128)
-    assert 0 < d["memory_rows"] <= 2000  # a memory of the buffer's rows (fewer where the budget cut the fill)
-    assert (rgb["head_width"], rgb["config"]["whiten_dims"], rgb["config"]["memory_rows"]) == (512, 0, 2000)
-    assert d["config"]["minutes"] == rgb["config"]["minutes"] == 0.4
+    for m in (d, rgb):
+        assert (m["head_width"], m["config"]["memory_rows"], m["config"]["whiten_dims"]) == (256, 2000, 128)
+        assert 0 < m["memory_rows"] <= 2000  # a memory of the buffer's rows (fewer where the budget cut the fill)
+        assert m["config"]["minutes"] == 0.4
+    assert d["summary"]["with_depth"] and d["summary"]["pose_depth"] is None
+    assert not rgb["summary"]["with_depth"] and rgb["summary"]["pose_depth"]["coverage"] == 0.5
+    rows, labels = rgb["memory_rows"], rgb["summary"]["memory_labels"]
+    assert 0.3 * rows < labels["depth"] < 0.7 * rows  # the rows on the left halves: about half
     assert map_main([str(tmp_path / "missing"), "--output", str(tmp_path / "x.acesel"),
                      "--set", "fill_share=2"]) == 2
     assert "--set fill_share: must lie in (0, 1)" in capsys.readouterr().err
@@ -331,6 +348,10 @@ def test_attention_target_is_the_loss_over_its_mean():
     loss = torch.tensor([1.0, 2.0, 3.0, 0.5])
     assert torch.allclose(attention_target(loss), loss / 1.625)
     assert torch.allclose(attention_target(torch.zeros(3)), torch.zeros(3))  # no division by 0
+    # with depth recovered from the poses, the cells left without one cost the image's worst
+    unknown = torch.tensor([False, True, False, True])
+    assert torch.allclose(attention_target(loss, unknown), torch.tensor([1.0, 3.0, 3.0, 3.0]) / 2.5)
+    assert torch.allclose(attention_target(loss, torch.ones(4, dtype=torch.bool)), loss / 1.625)  # none known
 
 
 def test_rejected_options_are_gone():
@@ -368,7 +389,7 @@ def test_every_bound_takes_its_edges_and_refuses_just_beyond_them():
             with pytest.raises(ConfigError, match=f"^{re.escape(name)}: must {re.escape(b.text())}, got "):
                 cfg(name, beyond)
             checked += 1
-    assert checked == 20  # 11 lower ends, 9 upper
+    assert checked == 32  # 17 lower ends, 15 upper
     with pytest.raises(ConfigError, match=r"^whiten_dims: must lie in \[0, 512\] \(0 = off\), got 513$"):
         preset("cpu", whiten_dims=513)
     assert preset("cpu", whiten_dims=512).whiten_dims == 512

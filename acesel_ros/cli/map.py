@@ -6,9 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..core.config import AUTO_CHOICE, AUTO_PRESET, DEFAULT_PRESET, PRESET_NAMES, STRATEGIES, resolve_preset
+from ..core.config import AUTO_CHOICE, DEFAULT_PRESET, PRESET_NAMES, STRATEGIES, resolve_preset
 from ..core.errors import InputError
-from ..core.frames import carries_depth
 from .bag_args import add_bag_arguments
 from .common import add_common, mapping_config, merge_settings, run_main, settings
 from .input_args import read_input
@@ -27,11 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="map file to write (.acesel); with --site, the site folder")
     p.add_argument("--sampling", choices=STRATEGIES, default="attention_edge")
     p.add_argument("--preset", choices=list(PRESET_NAMES), default=DEFAULT_PRESET,
-                   help=f"mapping schedule (default {DEFAULT_PRESET}: {AUTO_CHOICE[True]} where the input has "
-                        f"depth, {AUTO_CHOICE[False]} where it has none; budget: within --minutes, sized to "
-                        "this machine, with a scene memory; cpu_wide: the most accurate fixed schedule on a "
-                        "CPU; cpu: a quicker, less accurate one; paper: ACE's, for a GPU; compared in "
-                        "docs/benchmarks.md)")
+                   help=f"mapping schedule (default {DEFAULT_PRESET}, a name for {AUTO_CHOICE}, on inputs "
+                        "with and without depth; budget: within --minutes, sized to this machine, with a "
+                        "scene memory, and depth recovered from the poses where the input has none; "
+                        "cpu_wide: a slower fixed schedule; cpu: a quicker, less accurate one; paper: "
+                        "ACE's, for a GPU; compared in docs/benchmarks.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a field of the preset (repeatable), e.g. more head training: "
                         "--set max_iterations=8100 --set epochs=60; nested fields as "
@@ -60,20 +59,14 @@ def _main(argv) -> int:
     if args.minutes is not None:
         base["minutes"] = args.minutes
     overrides = merge_settings(base, settings(args))
-    first = resolve_preset(args.preset, True)
-    cfg = mapping_config(first, overrides, FLAGS)  # a bad value fails before the input is read
+    name = resolve_preset(args.preset)
+    cfg = mapping_config(name, overrides, FLAGS)  # a bad value fails before the input is read
     given = site_flags_without_site(args)
     if given:
         raise InputError(f"{', '.join(given)}: site options given without --site")
     if args.site:
         return run_site(args, overrides)
     frames = read_input(args.input, args, "train", progress=not args.quiet)
-    with_depth = not args.no_depth and carries_depth(frames)
-    name = resolve_preset(args.preset, with_depth)
-    if name != first:
-        cfg = mapping_config(name, overrides, FLAGS)
-    if args.preset == AUTO_PRESET and not args.quiet:
-        print(f"preset {AUTO_PRESET}: {name}, as the input has {'' if with_depth else 'no '}depth", flush=True)
     out = Path(args.output)
     plots = Path(args.plots) if args.plots else out.parent / (out.stem + "_plots")
     s = train_map(frames, out, cfg, progress=not args.quiet, encoder_path=args.encoder, plots_dir=plots)
@@ -92,12 +85,15 @@ def _main(argv) -> int:
 
 
 def memory_line(s: dict) -> str:
-    """', scene memory of N rows (labels: a from depth, b triangulated, c by the head)', or ''."""
+    """', depth recovered from the poses for P % of cells' where it was, then ', scene memory of
+    N rows (labels: a from depth, b triangulated, c by the head)', or ''."""
+    pd = s.get("pose_depth")
+    out = f", depth recovered from the poses for {100 * pd['coverage']:.0f} % of cells" if pd else ""
     if not s["memory_rows"]:
-        return ""
+        return out
     lab = s["memory_labels"]
-    return (f", scene memory of {s['memory_rows']} rows (labels: {lab['depth']} from depth, "
-            f"{lab['triangulated']} triangulated, {lab['head']} by the head)")
+    return out + (f", scene memory of {s['memory_rows']} rows (labels: {lab['depth']} from depth, "
+                  f"{lab['triangulated']} triangulated, {lab['head']} by the head)")
 
 
 def main(argv=None) -> int:

@@ -1,14 +1,14 @@
 """Mapping configuration as small dataclasses, and the presets, all in one place.
 
-Presets, by purpose (how they compare in time and accuracy: docs/benchmarks.md, "Side by
-side" and "The default: `auto`"):
-- `auto` (DEFAULT_PRESET, what `acesel-map` uses): not a table of its own but the preset for
-  the input at hand (`resolve_preset`): `budget` where the input has depth, `cpu_wide` where
-  it has none.
+Presets, by purpose (how they compare in time and accuracy: docs/benchmarks.md, "The default:
+`budget` on every input"):
+- `auto` (DEFAULT_PRESET, what `acesel-map` uses): a name for `budget` (`resolve_preset`), the
+  one default for inputs with and without depth.
 - `budget`: maps within a wall-clock budget (`minutes`) instead of a fixed schedule: a share
   of the time left after the attention warm-up fills the buffer, and the rest trains a head on
   whitened features for as many iterations as fit on this machine (docs/method.md, "Head
-  training under a time budget"); the map keeps a scene memory (docs/method.md, "Scene memory").
+  training under a time budget"); the map keeps a scene memory (docs/method.md, "Scene memory");
+  an input without depth gets depth recovered from its poses (docs/method.md, "Depth").
 - `cpu_wide`: the most accurate fixed schedule on a CPU: the paper's 512-wide head on a large
   buffer.
 - `cpu` (QUICK_PRESET, what the demo and the quick benchmarks use): a quicker fixed schedule,
@@ -171,17 +171,16 @@ PRESETS = {
 }
 
 
-AUTO_PRESET = "auto"  # not a table of its own: the preset below for the input at hand
-AUTO_CHOICE = {True: "budget", False: "cpu_wide"}  # input with depth -> preset
+AUTO_PRESET = "auto"  # not a table of its own: a name for AUTO_CHOICE
+AUTO_CHOICE = "budget"  # what `auto` maps with, on every input
 DEFAULT_PRESET = AUTO_PRESET  # acesel-map without --preset
 QUICK_PRESET = "cpu"  # the demo and the quick benchmark comparisons
 PRESET_NAMES = (AUTO_PRESET, *PRESETS)  # what --preset accepts
 
 
-def resolve_preset(name: str, with_depth: bool) -> str:
-    """`name`, or for `auto` the preset it stands for: `budget` for an input with depth,
-    `cpu_wide` for one without (AUTO_CHOICE)."""
-    return AUTO_CHOICE[bool(with_depth)] if name == AUTO_PRESET else name
+def resolve_preset(name: str) -> str:
+    """`name`, or for `auto` the preset it stands for (AUTO_CHOICE)."""
+    return AUTO_CHOICE if name == AUTO_PRESET else name
 
 
 @dataclass(frozen=True)
@@ -250,7 +249,7 @@ def preset(name: str, **overrides) -> MappingConfig:
     """The preset `name` with overrides; `sampling=`/`loss=` take dicts or dataclasses.
     Raises ConfigError naming the field of any unknown or out-of-range value."""
     if name == AUTO_PRESET:
-        raise ConfigError("preset", f"{AUTO_PRESET!r} stands for a preset chosen from the input "
+        raise ConfigError("preset", f"{AUTO_PRESET!r} is a name for {AUTO_CHOICE!r} "
                                     "(resolve_preset), not a table of its own")
     if name not in PRESETS:
         raise ConfigError("preset", f"unknown preset {name!r} (choose from {', '.join(PRESET_NAMES)})")

@@ -30,11 +30,6 @@ class Frame:
     stamp: float = 0.0
 
 
-def carries_depth(frames: list[Frame]) -> bool:
-    """Whether the input carries depth: some frame has a `load_depth`."""
-    return any(f.load_depth is not None for f in frames)
-
-
 def read_image(path) -> np.ndarray:
     """Read an image file as RGB (or grey) uint8, or raise InputError naming the file."""
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

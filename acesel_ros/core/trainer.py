@@ -36,17 +36,23 @@ from .prepared import PreparedFrame, backproject, prepare, w2c_of
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
-def attention_target(per_cell: torch.Tensor) -> torch.Tensor:
+def attention_target(per_cell: torch.Tensor, unknown_hard: torch.Tensor | None = None) -> torch.Tensor:
     """The per-cell cost the attention minimises: the cell's loss, normalised by its mean.
 
     Where the image has depth, a cell with a known coordinate pays the 3-D loss on top of the
     reprojection loss and a cell without one (sky, holes) does not, so by loss alone such cells
-    look easy; the edge intersection of `attention_edge` removes them (docs/method.md)."""
+    look easy; the edge intersection of `attention_edge` removes them (docs/method.md).
+    Where the depth was recovered from the poses, the cells without one are those the sweep
+    could not place (plain walls, occlusions, sky): `unknown_hard` marks them, and they cost
+    as much as the image's hardest cell."""
+    if unknown_hard is not None and bool(unknown_hard.any()) and bool((~unknown_hard).any()):
+        per_cell = torch.where(unknown_hard, per_cell.max(), per_cell)
     return per_cell / per_cell.mean().clamp(min=1e-6)
 
 
 def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, device,
-                     rng: np.random.Generator, progress: bool = True) -> tuple[SpatialAttention, list]:
+                     rng: np.random.Generator, progress: bool = True,
+                     recovered: bool = False) -> tuple[SpatialAttention, list]:
     """Train the attention network jointly with a small throw-away head on whole maps.
 
     Per cell the head's loss l_p is computed on the enhanced features; the head minimises
@@ -87,7 +93,7 @@ def warmup_attention(frames: list[PreparedFrame], encoder, cfg: MappingConfig, d
             w2c = torch.as_tensor(w2c_of(pf), dtype=torch.float32, device=device).expand(m, 3, 4)
             per_cell = per_prediction_loss(pred, pix, K, w2c, it / max(1, n), cfg.loss, gt, gtv)[0]
             a = (scores[0] / scores[0].sum()).reshape(-1)
-            lnorm = attention_target(per_cell.detach())
+            lnorm = attention_target(per_cell.detach(), ~gtv if recovered else None)
             entropy = -(a * torch.log(a + 1e-12)).sum()
             loss = per_cell.mean() + (a * lnorm).sum() - cfg.attention_entropy * entropy
             loss.backward()
@@ -306,13 +312,12 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
     recovered = None
     if config.pose_depth.enabled and not has_depth:
         recovered = recover_depth(prepared, encoder, device, config.pose_depth, rng, progress, clock)
+        for p, d in zip(prepared, recovered.depths):
+            p.depth = d
     att, att_curve = None, []
     t_att = clock()
     if "attention" in config.sampling.strategy:
-        att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress)
-    if recovered is not None:  # after the warm-up: its cost would favour the cells left without depth
-        for p, d in zip(prepared, recovered.depths):
-            p.depth = d
+        att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress, recovered is not None)
     t_buf = clock()
     reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)
                + (MEMORY_RESERVE_S if config.memory_rows > 0 else 0.0)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..core.config import PartitionConfig, preset, resolve_preset
 from ..core.errors import InputError
-from ..core.frames import Frame, carries_depth
+from ..core.frames import Frame
 from . import runners
 from .cell_task import CellTask, InputSpec, temporaries
 from .manifest import SITE_FILE, SiteCell, SiteManifest, check_cell_map, is_site, read_site, write_site
@@ -161,7 +161,7 @@ def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dic
         raise InputError(f"{input_spec.path}: frame name {dup!r} occurs more than once")
     if any(f.pose is None for f in frames):
         raise InputError(f"{input_spec.path}: every mapping frame needs a pose")
-    name = resolve_preset(preset_name, overrides.get("use_depth", True) and carries_depth(frames))
+    name = resolve_preset(preset_name)
     cfg = preset(name, **overrides)
     poses = np.stack([np.asarray(f.pose, dtype=np.float64) for f in frames])
     part = partition(poses[:, :3, 3], partition_cfg, up_axis(poses))

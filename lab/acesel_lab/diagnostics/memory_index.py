@@ -249,7 +249,8 @@ def _main(argv) -> int:
             for sname, setter in settings:
                 if setter is not None:
                     setter(idx)
-                ms, cpu, outs = med_ms(lambda q: idx.search(mem.query_keys(q).numpy(), 1)[1][:, 0], qs, args.repeats)
+                ms, cpu, outs = med_ms(lambda q, idx=idx: idx.search(mem.query_keys(q).numpy(), 1)[1][:, 0], qs,
+                                       args.repeats)
                 r, g, c = scores(torch.from_numpy(np.concatenate(outs)).long())
                 rows.append((n, name, sname, r, g, c, ms, cpu, bt, mb))
                 tqdm.write(f"  {name} {sname}: recall {r:.3f} gap {g:.4f} coord5cm {c:.3f} {ms:.0f} ms wall {cpu:.0f} ms CPU "
