@@ -100,8 +100,9 @@ def test_memory_rows_take_depth_where_known_and_the_head_of_their_region_elsewhe
     n_h1 = int(((mem.coords + 7.0).abs().sum(1) < 1e-4).sum())
     assert n_gt + n_h0 + n_h1 == 1000
     assert 400 < n_gt < 600 and 150 < n_h0 < 350 and 150 < n_h1 < 350
-    no_depth = preset("cpu", memory_rows=1000, memory_dims=16, use_depth=False)
-    mem2 = scene_memory(buf, heads, labels, frames, no_depth, np.random.default_rng(0)).memory
+    # a buffer without ground truth (an input mapped without depth, none recovered): all the head's
+    bare = Buffer(buf.feats, buf.pix, buf.frame, buf.gt, torch.zeros(n, dtype=torch.bool))
+    mem2 = scene_memory(bare, heads, labels, frames, cfg, np.random.default_rng(0)).memory
     assert int(((mem2.coords - 5.0).abs().sum(1) < 1e-4).sum() + ((mem2.coords + 7.0).abs().sum(1) < 1e-4).sum()) == 1000
 
 
@@ -169,8 +170,8 @@ def test_a_map_with_a_memory_is_checked_and_sized(memory_map):
     assert (info.memory_rows, info.memory_dims) == (20_000, 64)
     assert summary["memory_rows"] == 20_000
     # the memory's time is the span of its build, and the run's total holds it and nothing else
-    assert summary["time_s"] == {"attention": 0.0, "buffer": 0.0, "heads": 0.0, "memory": MEMORY_BUILD_S,
-                                 "total": MEMORY_BUILD_S}
+    assert summary["time_s"] == {"attention": 0.0, "buffer": 0.0, "heads": 0.0, "pose_depth": 0.0,
+                                 "memory": MEMORY_BUILD_S, "total": MEMORY_BUILD_S}
     labels = summary["memory_labels"]
     assert sum(labels.values()) == 20_000 and labels["depth"] > 15_000  # the generated room has depth
     from acesel_ros.cli.map import memory_line
