@@ -48,27 +48,28 @@ def _run_folder(tmp_path_factory, name: str):
     return base / name
 
 
+def _built_once(tmp_path_factory, name: str, load, build):
+    """`load(root)` of the run's shared folder `name`, or `build(root)` where it finds nothing:
+    under a file lock, so that of all xdist workers only the first builds it."""
+    from filelock import FileLock
+
+    root = _run_folder(tmp_path_factory, name)
+    with FileLock(str(root) + ".lock"):
+        found = load(root)
+        return found if found is not None else build(root)
+
+
 @pytest.fixture(scope="session")
 def mapped_scene(tmp_path_factory):
     """The end-to-end tests' scene and its map (test/mapped_scene.py), built once per run."""
-    from filelock import FileLock
-
     from mapped_scene import load_mapped_scene, map_scene
 
-    root = _run_folder(tmp_path_factory, "mapped_scene")
-    with FileLock(str(root) + ".lock"):
-        found = load_mapped_scene(root)
-        return found if found is not None else map_scene(root)
+    return _built_once(tmp_path_factory, "mapped_scene", load_mapped_scene, map_scene)
 
 
 @pytest.fixture(scope="session")
 def tiny_site(tmp_path_factory):
     """The site tests' three-room site and its scene (test/tiny_site.py), built once per run."""
-    from filelock import FileLock
-
     from tiny_site import build_site, load_site
 
-    root = _run_folder(tmp_path_factory, "tiny_site")
-    with FileLock(str(root) + ".lock"):
-        found = load_site(root)
-        return found if found is not None else build_site(root)
+    return _built_once(tmp_path_factory, "tiny_site", load_site, build_site)
