@@ -95,6 +95,12 @@ def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):
         assert len(client.initialposes) == 1
         assert client.initialposes[0].header.stamp.sec == 1234
         assert client.initialposes[0].header.frame_id == "world_test"
+        # a single map takes no pose prior: the node subscribes image and camera_info only
+        def subscribed():
+            return {t for t, _ in client.node.get_subscriber_names_and_types_by_node(
+                "localizer", client.ns)}
+        assert wait_until(lambda: f"{client.ns}/image" in subscribed(), 5), subscribed()
+        assert f"{client.ns}/initialpose" not in subscribed()
         # diagnostics at 1 Hz report the published poses
         assert wait_until(lambda: int(last_diag_values(client).get("poses_published", 0)) >= 4,
                           8), client.diagnostics[-1:]

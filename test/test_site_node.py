@@ -1,7 +1,9 @@
 """The localizer node with `map_path` a site folder (the tests' three-room site, conftest
 `tiny_site`): the real node process over DDS follows a walk from one room's cell into the next
 and reports the active cell and the cell loads in /diagnostics; in this process, the published
-pose becomes the site's prior and `~/relocalize` clears it."""
+pose becomes the site's prior and `~/relocalize` clears it, a pose received on `initialpose`
+(read through the output pipeline backwards) becomes the prior too, the node's own
+`initialpose` messages come back over DDS and are not taken, and another frame is refused."""
 from __future__ import annotations
 
 import sys
@@ -15,13 +17,15 @@ from rclpy.context import Context
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
+from acesel_ros.core.alignment import Similarity
 from acesel_ros.core.encoder import DEFAULT_WEIGHTS
-from acesel_ros.core.geometry import pose_error
+from acesel_ros.core.geometry import make_pose, pose_error, quat_to_rotmat
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.io.camera_info import camera_model_from_msg
 from acesel_ros.io.pose import pose_to_matrix
 from acesel_ros.io.stamp import stamp_to_ns
-from acesel_ros.ros.localizer_node import LocalizerNode, _Job
+from acesel_ros.ros.conversions import pose_with_covariance_stamped
+from acesel_ros.ros.localizer_node import INITIALPOSE_QOS, LocalizerNode, _Job
 from acesel_ros.site.localizer import SiteLocalizer
 
 from ros_harness import (DOMAIN_ID, Client, NodeProcess, camera_info_msg, image_msg, node_env,
@@ -157,3 +161,105 @@ def test_the_published_pose_is_the_prior_and_relocalize_clears_it(site_node, wal
     assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
     assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
     assert loc.prior is None
+
+
+def _initialpose(T, frame="map", sec=50):
+    return pose_with_covariance_stamped(T, None, stamp(sec), frame)
+
+
+def _values(node) -> dict:
+    return {kv.key: kv.value for kv in node.diagnostics().status[0].values}
+
+
+def test_an_initialpose_becomes_the_prior_and_the_next_query_goes_to_its_cell(site_node, walk):
+    node, loc = site_node, site_node.localizer
+    f = walk[PER_ROOM]  # room 1's first query frame
+    assert _values(node)["prior_source"] == "none"
+    # an output pipeline that moves everything: alignment (a similarity) and a base frame
+    T_base_cam = make_pose(quat_to_rotmat([0.5, -0.5, 0.5, -0.5]), [0.2, 0.0, 1.0])
+    alignment = Similarity(quat_to_rotmat([0.9239, 0.0, 0.0, 0.3827]), np.array([5.0, -3.0, 0.5]),
+                           2.0)
+    node._output = replace(node._output, alignment=alignment, T_base_cam=T_base_cam)
+    T_map_base, _ = node._output.apply(f.pose, None)  # what RViz / Nav2 would send
+    assert np.linalg.norm(T_map_base[:3, 3] - f.pose[:3, 3]) > 10.0
+    node._on_initialpose(_initialpose(T_map_base))
+    np.testing.assert_allclose(loc.prior, f.pose[:3, 3], atol=1e-9)  # the camera, site frame
+    values = _values(node)
+    assert values["prior_source"] == "initialpose" and values["initialposes_taken"] == "1"
+    _process(node, f, 20)
+    c = loc.counters()
+    assert node.stats.totals["published"] == 1
+    # only the prior's cell ran: no retrieval, no other cell loaded
+    assert (c.by_prior, c.by_retrieval, c.active_cell, c.loaded) == (1, 0, "c001", ("c001",))
+    assert _values(node)["prior_source"] == "published"
+
+
+def test_the_nodes_own_initialpose_is_not_taken_back(site_node, walk):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.executors import SingleThreadedExecutor
+
+    node, loc = site_node, site_node.localizer
+    counts = node._initialpose_counts
+    user = rclpy.create_node("rviz_like", context=node.context, namespace=node.get_namespace())
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    executor.add_node(user)
+
+    def spin_until(pred, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not pred():
+            executor.spin_once(timeout_sec=0.02)
+        return pred()
+
+    try:
+        pub = user.create_publisher(PoseWithCovarianceStamped, "initialpose", INITIALPOSE_QOS)
+        # the node's initialpose subscription matches its own publisher and the user's
+        assert spin_until(lambda: node._initialpose_pub.get_subscription_count() >= 1
+                          and pub.get_subscription_count() >= 1)
+        node.set_parameters([Parameter("publish_initialpose", value=True)])
+        _process(node, walk[0], 30)  # published on pose and initialpose
+        assert node._initialpose_sent and loc.prior is not None
+        node._clear_prior()  # as ~/relocalize does: the echo must not bring that pose back
+        assert spin_until(lambda: counts["own_ignored"] >= 1), counts
+        assert loc.prior is None and counts["taken"] == 0
+        assert _values(node)["prior_source"] == "none"
+        # a pose from anyone else on the topic is taken (base_link = camera here)
+        T = walk[PER_ROOM].pose
+        pub.publish(_initialpose(T, sec=31))
+        assert spin_until(lambda: counts["taken"] == 1), counts
+        np.testing.assert_allclose(loc.prior, T[:3, 3], atol=1e-9)
+        assert counts["own_ignored"] == 1 and _values(node)["initialposes_own_ignored"] == "1"
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        user.destroy_node()
+
+
+class _Log:
+    def __init__(self):
+        self.warnings = []
+
+    def warning(self, text):
+        self.warnings.append(text)
+
+    def info(self, text):
+        pass
+
+
+def test_an_initialpose_in_another_frame_is_refused_with_one_warning(site_node, walk,
+                                                                     monkeypatch):
+    node, loc = site_node, site_node.localizer
+    log = _Log()
+    monkeypatch.setattr(node, "get_logger", lambda: log)
+    for sec in (40, 41, 42):
+        node._on_initialpose(_initialpose(walk[0].pose, "odom", sec))
+    assert loc.prior is None and node._initialpose_counts["refused"] == 3
+    assert len(log.warnings) == 1, log.warnings  # throttled
+    assert node._initialpose_topic in log.warnings[0] and "'odom'" in log.warnings[0]
+    assert node._initialpose_topic.endswith("/initialpose")
+    bad = _initialpose(walk[0].pose)
+    bad.pose.pose.orientation.w = bad.pose.pose.orientation.x = 0.0
+    bad.pose.pose.orientation.y = bad.pose.pose.orientation.z = 0.0
+    node._on_initialpose(bad)
+    assert loc.prior is None and "quaternion is zero" in log.warnings[-1]
+    values = _values(node)
+    assert values["prior_source"] == "none" and values["initialposes_refused"] == "4"

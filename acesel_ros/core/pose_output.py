@@ -8,6 +8,9 @@
          (after the alignment: camera_to_base is in metres of the robot, i.e. of map_frame)
       4. C missing or unusable -> FALLBACK_COVARIANCE
       5. floors on the diagonal, in map_frame axes (core/covariance.py)
+
+`acesel_pose` runs the pose steps backwards (3, then 2): a pose of the published frame in
+map_frame (e.g. one received on `initialpose`) -> the camera's pose in the acesel map frame.
 """
 from __future__ import annotations
 
@@ -42,3 +45,12 @@ class PoseOutput:
         if c is None:
             c = FALLBACK_COVARIANCE
         return T, floor_covariance(c, self.covariance.floor_variances)
+
+    def acesel_pose(self, T_map_out: np.ndarray) -> np.ndarray:
+        """The inverse of `apply`'s pose: T_acesel_cam from the published frame's pose in
+        map_frame (the base's with T_base_cam: T_map_cam = T_map_base T_base_cam; else the
+        camera's), then the alignment's inverse (X_acesel = R^T (X_map - t) / s)."""
+        T = np.asarray(T_map_out, dtype=np.float64)
+        if self.T_base_cam is not None:
+            T = T @ self.T_base_cam
+        return self.alignment.inverse().apply_pose(T)

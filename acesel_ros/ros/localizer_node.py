@@ -11,8 +11,11 @@ most max_rate_hz per second; decoding and undistortion are acesel_ros.io's, the 
 bag input), passes the pose through the gate and publishes `pose` and
 `pose_with_covariance` stamped with the image's stamp; `~/relocalize` sends the next gated pose
 on `initialpose`. `map_path` may be a site folder (site/localizer.py): the last published
-pose is its prior, `~/relocalize` and each activation clear it, /diagnostics reports the active
-cell and the cell loads. See docs/ros_node.md.
+pose is its prior, and so is a pose received on `initialpose` (RViz, Nav2; ros/initialpose.py:
+read in map_frame through the output pipeline backwards, the node's own messages ignored);
+`~/relocalize` and each activation clear it, /diagnostics reports the active cell, the cell
+loads and where the prior came from. A single map has no prior and does not subscribe
+`initialpose`. See docs/ros_node.md.
 
 The process around it (command line, autostart, spinning) is ros/process.py; /diagnostics is
 built by ros/diagnostics.py, log throttling is ros/log_throttle.py.
@@ -22,6 +25,7 @@ from __future__ import annotations
 import functools
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
@@ -47,6 +51,7 @@ from ..io.stamp import stamp_to_sec
 from . import process
 from .conversions import pose_stamped, pose_with_covariance_stamped
 from .diagnostics import diagnostic_array
+from .initialpose import OwnMessages, prior_from_initialpose
 from .lifecycle import current_state, refuse_unavailable_transitions
 from .log_throttle import LogThrottle
 from .node_config import (PARAMS, SPECS, NodeConfig, check_initialpose, check_runtime,
@@ -137,6 +142,9 @@ class LocalizerNode(LifecycleNode):
         self.quiet_failures = False
         self.stats = NodeStats()
         self._requests = RelocalizeRequests()
+        self._own_initialposes = OwnMessages()
+        self._prior_lock = threading.Lock()
+        self._initialpose_counts = {"taken": 0, "own_ignored": 0, "refused": 0}
         self._generation = 0
         self._active = False
         self._release()
@@ -167,6 +175,8 @@ class LocalizerNode(LifecycleNode):
         self._camera_key = None
         self._initialpose_sent = False
         self._last_verdict = ""
+        self._prior_source = "none"  # a site's prior: "none", "published" or "initialpose"
+        self._initialpose_topic = "initialpose"
 
     @property
     def state(self) -> str:
@@ -233,13 +243,19 @@ class LocalizerNode(LifecycleNode):
         self._info_topic = self.resolve_topic_name("camera_info")
         made.append(self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
                                              qos_profile_sensor_data))
+        prior = ""
+        if self._is_site():  # a pose prior from RViz / Nav2 (a single map has no prior)
+            self._initialpose_topic = self.resolve_topic_name("initialpose")
+            made.append(self.create_subscription(PoseWithCovarianceStamped, "initialpose",
+                                                 self._on_initialpose, INITIALPOSE_QOS))
+            prior = f"; {self._initialpose_topic} sets the site's prior"
         self._active = True
         super().on_activate(state)  # enables the lifecycle publishers
         what = f"{cfg.base_frame} (from camera_to_base)" if cfg.base_frame else "camera"
         self.get_logger().info(
             f"ready: map {cfg.map_path}; {self._image_topic} + {self._info_topic} -> "
             f"{self.resolve_topic_name('pose')} ({what} pose in '{cfg.map_frame}'), "
-            f"min_inliers {cfg.min_inliers}, max_rate_hz {cfg.max_rate_hz:g}")
+            f"min_inliers {cfg.min_inliers}, max_rate_hz {cfg.max_rate_hz:g}{prior}")
         return SUCCESS
 
     def _stop_activity(self) -> None:
@@ -353,10 +369,51 @@ class LocalizerNode(LifecycleNode):
         log(f"relocalize: {answer.message}")
         return response
 
+    # ----- a site's pose prior -----
+    def _is_site(self) -> bool:
+        return hasattr(self.localizer, "set_prior")
+
+    def _set_prior(self, pose, source: str) -> None:
+        """A site localizer's prior (a 4x4 camera pose in the site frame) and where it came
+        from ("published", "initialpose"); a map file has none."""
+        localizer = self.localizer
+        if hasattr(localizer, "set_prior"):
+            with self._prior_lock:
+                localizer.set_prior(pose)
+                self._prior_source = source
+
     def _clear_prior(self) -> None:
         """A site localizer forgets its pose prior (a map file has none)."""
-        if hasattr(self.localizer, "clear_prior"):
-            self.localizer.clear_prior()
+        localizer = self.localizer
+        if hasattr(localizer, "clear_prior"):
+            with self._prior_lock:
+                localizer.clear_prior()
+                self._prior_source = "none"
+
+    def _on_initialpose(self, msg: PoseWithCovarianceStamped) -> None:
+        """A pose on `initialpose` (RViz's 2D Pose Estimate, Nav2) becomes a site's prior:
+        the node's own messages are ignored, other frames than map_frame refused."""
+        cfg, output, localizer = self.config, self._output, self.localizer
+        if not self._active or cfg is None or output is None or localizer is None:
+            return
+        counts = self._initialpose_counts
+        if self._own_initialposes.is_own(msg):
+            counts["own_ignored"] += 1
+            return
+        got = prior_from_initialpose(msg, cfg.map_frame, output, self._initialpose_topic)
+        if got.pose is None:
+            counts["refused"] += 1
+            self._warn(got.refusal)
+            return
+        self._set_prior(got.pose, "initialpose")
+        counts["taken"] += 1
+        p = got.pose[:3, 3]
+        near = getattr(localizer, "cells_near", None)
+        cells = near(p) if near is not None else []
+        where = (f"cells {', '.join(cells)} first" if cells else
+                 "in no cell's bounds, retrieval chooses")
+        self.get_logger().info(f"prior from {self._initialpose_topic}: camera at ({p[0]:.2f}, "
+                               f"{p[1]:.2f}, {p[2]:.2f}) in the site's frame; {where}")
 
     # ----- callbacks (executor thread; never block) -----
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -423,13 +480,13 @@ class LocalizerNode(LifecycleNode):
         self._last_verdict = verdict.reason
         if not verdict.accepted or not self._current(job):
             return
-        if hasattr(localizer, "set_prior"):  # a site: where to look first next time
-            localizer.set_prior(result.pose)
+        self._set_prior(result.pose, "published")  # a site: where to look first next time
         with_cov = pose_with_covariance_stamped(T, cov, stamp, frame)
         self._pose_pub.publish(pose_stamped(T, stamp, frame))
         self._pose_cov_pub.publish(with_cov)
         first = cfg.publish_initialpose and not self._initialpose_sent
         if first or self._requests.wanted(job.received):
+            self._own_initialposes.record(with_cov)  # not to be taken back as a prior
             self._initialpose_pub.publish(with_cov)
             self._initialpose_sent = True
             p = T[:3, 3]
@@ -464,12 +521,15 @@ class LocalizerNode(LifecycleNode):
         worker, gate, localizer = self._worker, self._gate, self.localizer
         failure = f"{self.failed_step} failed: {self.last_failure}" if self.last_failure else ""
         site = getattr(localizer, "diagnostic_values", None)  # a site: active cell, loads
+        extra = [*site(), ("prior_source", self._prior_source),
+                 *((f"initialposes_{k}", str(v)) for k, v in self._initialpose_counts.items())
+                 ] if site else ()
         return diagnostic_array(
             node_name=self.get_fully_qualified_name(),
             map_path=str(self.get_parameter("map_path").value), state=self.state,
             failure=failure, window=self.stats.window(worker.dropped if worker else 0),
             gate_counts=gate.counts if gate is not None else None,
-            stamp=self.get_clock().now().to_msg(), extra=site() if site else ())
+            stamp=self.get_clock().now().to_msg(), extra=extra)
 
     def _publish_diagnostics(self) -> None:
         self._diag_pub.publish(self.diagnostics())

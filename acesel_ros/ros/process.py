@@ -28,7 +28,8 @@ USAGE = f"""usage: {PROG} [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]
 
 Localizes camera images against an acesel map and publishes the poses (see docs/ros_node.md).
 A managed (lifecycle) node; autostart:=false leaves it unconfigured for a lifecycle manager.
-Subscribes: image (sensor_msgs/Image), camera_info (sensor_msgs/CameraInfo).
+Subscribes: image (sensor_msgs/Image), camera_info (sensor_msgs/CameraInfo), with a site
+initialpose (PoseWithCovarianceStamped: the site's pose prior).
 Publishes: pose (PoseStamped), pose_with_covariance (PoseWithCovarianceStamped),
 initialpose (PoseWithCovarianceStamped, on ~/relocalize), /diagnostics.
 Services: ~/relocalize (std_srvs/Trigger), the lifecycle services (~/change_state, ...).
