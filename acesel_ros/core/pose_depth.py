@@ -37,6 +37,7 @@ from .prepared import PreparedFrame
 MAX_AXIS_DEG = 60.0  # a neighbour's optical axis is within this angle of the reference's
 MIN_IN_VIEW = 2  # neighbours a hypothesis must project into to be scored
 PCA_SAMPLES = 20_000  # cells the feature projection is fitted on
+PCA_FRAMES = 24  # frames those cells are drawn from
 
 
 @dataclass
@@ -73,22 +74,29 @@ def neighbour_sets(c2ws: np.ndarray, k: int) -> list[np.ndarray]:
 
 def _unit_features(frames: list[PreparedFrame], encoder, device, dims: int,
                    rng: np.random.Generator) -> list[torch.Tensor]:
-    """Each frame's features (dims x h x w, float32 on the CPU), projected by one PCA fitted on
-    cells of all frames, L2-normalised per cell."""
-    raw = [encode(encoder, f.grey, device).float().cpu() for f in frames]
-    flat = torch.cat([x.reshape(x.shape[0], -1).T for x in raw])
-    pick = torch.from_numpy(rng.choice(len(flat), min(PCA_SAMPLES, len(flat)), replace=False))
-    sample = flat[pick].double()
+    """Each frame's features (dims x h x w, float32 on the CPU), projected by one PCA and
+    L2-normalised per cell. The PCA is fitted on PCA_SAMPLES cells of at most PCA_FRAMES frames
+    spread over the input; every frame is then encoded and projected at once, so memory grows
+    with `dims`, not with the encoder's 512 channels."""
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(PCA_FRAMES, len(frames))).round().astype(int))
+    flat = torch.cat([_cells(encode(encoder, frames[i].grey, device)) for i in pick])
+    sample = flat[torch.from_numpy(rng.choice(len(flat), min(PCA_SAMPLES, len(flat)), replace=False))].double()
     mean = sample.mean(0)
     cov = (sample - mean).T @ (sample - mean) / max(1, len(sample) - 1)
     _, vecs = torch.linalg.eigh(cov)
     proj = vecs[:, -min(dims, vecs.shape[1]):].flip(1).float()
     out = []
-    for x in raw:
-        c, h, w = x.shape
-        y = (x.reshape(c, -1).T - mean.float()) @ proj
+    for f in frames:
+        x = encode(encoder, f.grey, device)
+        _, h, w = x.shape
+        y = (_cells(x) - mean.float()) @ proj
         out.append(F.normalize(y, dim=1).T.reshape(-1, h, w).contiguous())
     return out
+
+
+def _cells(feats: torch.Tensor) -> torch.Tensor:
+    """A C x h x w feature map as (h w) x C float32 rows on the CPU."""
+    return feats.float().cpu().reshape(feats.shape[0], -1).T
 
 
 def cell_rays(K: np.ndarray, c2w: np.ndarray, pix: np.ndarray) -> np.ndarray:
