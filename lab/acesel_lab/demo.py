@@ -1,8 +1,8 @@
 """acesel-demo: the main job on an embedded default, end to end, on the CPU.
 
 Generates a textured synthetic room (textures held out from encoder pretraining), maps it
-with the quick `cpu` preset (acesel-map defaults to `auto`: `budget` where the input has
-depth, as this room does, `cpu_wide` where it has none) and the paper's attention+edge
+with the quick `cpu` preset (acesel-map defaults to `auto`, a name for `budget`, with and
+without depth) and the paper's attention+edge
 sampling, localizes its query images with the shipped encoder, prints the accuracy table and
 writes the plots.
 Nothing is downloaded; no GPU is needed.
