@@ -65,6 +65,17 @@ def query_image(image: np.ndarray, K: np.ndarray, height: int) -> tuple[np.ndarr
     return resize_to_height(to_grey(image), K, height)
 
 
+@torch.no_grad()
+def encode_query(encoder, grey: np.ndarray, device: torch.device) -> torch.Tensor:
+    """A grey query image at the model height -> its 1 x C x H x W feature map on `device`
+    (synchronised on CUDA, so that the stage timings are the stage's own)."""
+    x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(device))
+    feats = encoder(x)
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return feats
+
+
 class Localizer:
     def __init__(self, map_path, encoder_path=None, device: str = "auto",
                  min_inliers: Optional[int] = None, image_height: Optional[int] = None,
@@ -105,14 +116,9 @@ class Localizer:
         self.solver = replace(solver or SolverConfig(),
                               **({} if min_inliers is None else {"min_inliers": int(min_inliers)}))
 
-    @torch.no_grad()
     def encode(self, grey: np.ndarray) -> torch.Tensor:
         """A grey image at the model height -> its 1 x C x H x W feature map."""
-        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
-        feats = self.encoder(x)
-        if self.device.type == "cuda":
-            torch.cuda.synchronize()
-        return feats
+        return encode_query(self.encoder, grey, self.device)
 
     @torch.no_grad()
     def head_coords(self, feats: torch.Tensor) -> list[np.ndarray]:

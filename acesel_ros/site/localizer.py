@@ -26,9 +26,9 @@ from typing import Optional
 import numpy as np
 import torch
 
-from ..core.encoder import load_encoder, normalise_grey, resolve_device
+from ..core.encoder import load_encoder, resolve_device
 from ..core.errors import InputError
-from ..core.localizer import LocalizationResult, Localizer, check_image_height, query_image
+from ..core.localizer import LocalizationResult, Localizer, check_image_height, encode_query, query_image
 from ..core.memory import release_memory
 from ..core.solver import SolverConfig
 from .manifest import check_cell_map, read_site, site_file
@@ -191,13 +191,9 @@ class SiteLocalizer:
                 ("last_cell_error", c.broken[-1][1] if c.broken else "")]
 
     # ----- queries -----
-    @torch.no_grad()
     def _encode(self, grey: np.ndarray) -> torch.Tensor:
-        x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(self.device))
-        feats = self.encoder(x)
-        if self.device.type == "cuda":
-            torch.cuda.synchronize()
-        return feats
+        """The query's features, once for every cell (core/localizer.encode_query)."""
+        return encode_query(self.encoder, grey, self.device)
 
     def localize(self, image: np.ndarray, K: np.ndarray, prior=None) -> SiteResult:
         """The best confident pose among the chosen cells. `prior` (a pose or a position)
