@@ -48,7 +48,7 @@ class FakeResult:
 
 class FakeLocalizer:
     def __init__(self, map_path, encoder_path=None, device="auto", min_inliers=None,
-                 image_height=None):
+                 image_height=None, site=None):
         if os.path.isfile(map_path):
             with open(map_path, "rb") as f:
                 if f.read(len(FAKE_MAP_MAGIC)) != FAKE_MAP_MAGIC:

@@ -6,6 +6,7 @@ pose becomes the site's prior and `~/relocalize` clears it, a pose received on `
 `initialpose` messages come back over DDS and are not taken, and another frame is refused."""
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from dataclasses import replace
@@ -105,16 +106,16 @@ def test_the_node_follows_a_walk_from_one_cell_into_the_next(tiny_site, walk, tm
         proc.stop()
 
 
-@pytest.fixture
-def site_node(tiny_site):
+@contextlib.contextmanager
+def _active_node(tiny_site, *extra: Parameter):
     """A LocalizerNode in this process (own Context, not spun) configured and activated on the
-    site, with base_frame set so that ~/relocalize is served."""
+    site, with base_frame set so that ~/relocalize is served, and `extra` parameters."""
     ctx = Context()
     rclpy.init(context=ctx, domain_id=DOMAIN_ID)
     node = LocalizerNode(context=ctx, namespace=unique_namespace(), parameter_overrides=[
         Parameter("map_path", value=str(tiny_site.site)), Parameter("device", value="cpu"),
         Parameter("max_rate_hz", value=0.0), Parameter("base_frame", value="base_link"),
-        Parameter("relocalize_timeout_s", value=0.1)])
+        Parameter("relocalize_timeout_s", value=0.1), *extra])
     try:
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_failure
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
@@ -122,6 +123,27 @@ def site_node(tiny_site):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def site_node(tiny_site):
+    with _active_node(tiny_site) as node:
+        yield node
+
+
+def test_the_site_parameters_set_the_cell_cache_and_cells_per_query(tiny_site, walk):
+    with _active_node(tiny_site, Parameter("site_max_loaded_cells", value=1),
+                      Parameter("site_cells_per_query", value=1),
+                      Parameter("site_prior_margin_m", value=0.25)) as node:
+        loc = node.localizer
+        assert (loc.max_loaded_cells, loc.cells_per_query, loc.margin) == (1, 1, 0.25)
+        for i, f in enumerate(walk):  # room 0's queries, then room 1's
+            _process(node, f, 30 + i)
+        c = loc.counters()
+        assert node.stats.totals["published"] >= len(walk) - 1
+        assert c.loaded == ("c001",) and c.active_cell == "c001"
+        # one cell at a time: every load after the first freed the one before
+        assert c.loads >= 2 and c.evictions == c.loads - 1
 
 
 def _process(node, f, sec):

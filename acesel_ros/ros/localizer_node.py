@@ -54,8 +54,8 @@ from .diagnostics import diagnostic_array
 from .initialpose import OwnMessages, prior_from_initialpose
 from .lifecycle import current_state, refuse_unavailable_transitions
 from .log_throttle import LogThrottle
-from .node_config import (PARAMS, SPECS, NodeConfig, check_initialpose, check_runtime,
-                          check_value, covariance_policy, parse_config)
+from .node_config import (PARAMS, SPECS, NodeConfig, SiteOptions, check_initialpose,
+                          check_runtime, check_value, covariance_policy, parse_config)
 from .relocalize import Answer, RelocalizeRequests
 from .stats import NodeStats
 from .worker import InferenceWorker
@@ -70,7 +70,8 @@ LocalizerFactory = Callable[..., Any]
 
 
 def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], device: str,
-                              min_inliers: int, image_height: Optional[int]):
+                              min_inliers: int, image_height: Optional[int],
+                              site: SiteOptions = SiteOptions()):
     """The real engine (imported here so that `--help` and bad parameters answer fast): a
     site folder (site/localizer.py) or a map file. A map that fails the map checks
     (core/mapcheck.py) raises MapFormatError, one line naming the file, the field and its
@@ -78,15 +79,18 @@ def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], dev
     fails with it."""
     from ..site.manifest import is_site
 
-    site = is_site(map_path)
+    folder = is_site(map_path)
     for name, path in (("map_path", map_path), ("encoder_path", encoder_path)):
-        if path is not None and not os.path.isfile(path) and not (name == "map_path" and site):
+        if path is not None and not os.path.isfile(path) and not (name == "map_path" and folder):
             raise InputError(f"parameter {name}: {path}: no such file"
                              + (" or site folder" if name == "map_path" else ""))
-    if site:
+    if folder:
         from ..site.localizer import SiteLocalizer
         return SiteLocalizer(map_path, encoder_path=encoder_path, device=device,
-                             min_inliers=min_inliers, image_height=image_height)
+                             min_inliers=min_inliers, image_height=image_height,
+                             max_loaded_cells=site.max_loaded_cells,
+                             cells_per_query=site.cells_per_query,
+                             prior_margin_m=site.prior_margin_m)
     from ..core.localizer import Localizer
     return Localizer(map_path, encoder_path=encoder_path, device=device,
                      min_inliers=min_inliers, image_height=image_height)
@@ -126,8 +130,9 @@ class _Job:
 
 class LocalizerNode(LifecycleNode):
     """The localizer node. `localizer_factory(**kwargs)` builds the engine from the
-    parameters (map_path, encoder_path, device, min_inliers, image_height) in `configure`; it
-    defaults to acesel_ros.core.localizer.Localizer. Configure failures (bad parameters or
+    parameters (map_path, encoder_path, device, min_inliers, image_height, site: the site
+    limits, a SiteOptions) in `configure`; it defaults to acesel_ros.core.localizer.Localizer,
+    or site.localizer.SiteLocalizer for a site folder. Configure failures (bad parameters or
     map: InputError / MapFormatError, or any error loading the engine) fail the transition
     with a one-line reason in `last_failure` (logged unless `quiet_failures`); so does a
     transition that raises, which then goes through `on_error`."""
@@ -203,7 +208,7 @@ class LocalizerNode(LifecycleNode):
             solver_min = cfg.gate.low_inliers if cfg.gate.uses_low_inliers else cfg.min_inliers
             localizer = self._factory(map_path=cfg.map_path, encoder_path=cfg.encoder_path,
                                       device=cfg.device, min_inliers=solver_min,
-                                      image_height=cfg.image_height)
+                                      image_height=cfg.image_height, site=cfg.site)
         except Exception as exc:  # noqa: BLE001 - any failure: one line, node stays up
             self._report_failure("configure", exc)
             return FAILURE

@@ -41,6 +41,10 @@ def _float(name, v, lo=0.0, strict=False) -> float:
     return float(v)
 
 
+def _count(name, v) -> int:
+    return _int(name, v, 1)
+
+
 def _positive(name, v) -> float:
     return _float(name, v, 0.0, strict=True)
 
@@ -131,8 +135,22 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gate_confirm_frames", 0, "Sequence gate: hold a jump until this many "
               "consecutive confident frames agree with each other; 0 = publish jumps at once.",
               _int),
+    ParamSpec("site_max_loaded_cells", 4, "Site map_path: most cell maps held in memory at "
+              "once (the least recently used is freed).", _count),
+    ParamSpec("site_cells_per_query", 2, "Site map_path: most cells one query runs (around the "
+              "prior, or the best retrieved).", _count),
+    ParamSpec("site_prior_margin_m", 1.0, "Site map_path: a cell is around the prior when its "
+              "mapping cameras' bounds, grown by this many metres, contain it.", _float),
 )
 SPECS = {p.name: p for p in PARAMS}
+
+
+@dataclass(frozen=True)
+class SiteOptions:
+    """How a site (map_path a site folder) is served: site/localizer.SiteLocalizer's limits."""
+    max_loaded_cells: int = 4
+    cells_per_query: int = 2
+    prior_margin_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +171,7 @@ class NodeConfig:
     alignment: Similarity
     covariance: CovariancePolicy
     gate: GateConfig
+    site: SiteOptions = SiteOptions()
 
 
 def defaults() -> dict:
@@ -225,4 +244,6 @@ def parse_config(values: Mapping[str, Any]) -> NodeConfig:
         alignment=alignment,
         covariance=covariance_policy(v),
         gate=gate,
+        site=SiteOptions(v["site_max_loaded_cells"], v["site_cells_per_query"],
+                         v["site_prior_margin_m"]),
     )
