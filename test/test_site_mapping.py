@@ -1,5 +1,6 @@
 """site/mapping.py in this process (workers 0) and its command: resume (a second run maps
-nothing, a changed frame list maps only its cell), a cell failing twice, the Ray connection's
+nothing and keeps the tasks' pooled vectors, a damaged one is encoded again to the same
+descriptors, a changed frame list maps only its cell), a cell failing twice, the Ray connection's
 choices (a stand-in `ray` module), the errors of `acesel-map --site`. Ray itself:
 test_site_ray.py."""
 from __future__ import annotations
@@ -11,16 +12,20 @@ import sys
 import types
 from collections import namedtuple
 
+import numpy as np
 import pytest
 
 from acesel_ros.cli import map as map_cli
 from acesel_ros.core import trainer
 from acesel_ros.core.config import partition_config
+from acesel_ros.core.mapfile import load_tensors
 from acesel_ros.core.errors import InputError
 from acesel_ros.site import runners
 from acesel_ros.site.cell_task import InputSpec
 from acesel_ros.site.manifest import check_site, read_site
 from acesel_ros.site.mapping import map_site
+from acesel_ros.site.pooled import read_pooled
+from acesel_ros.site.retrieval import GEM_P
 from site_scene import CELL_SIZE, FLAGS, OVERLAP, SCHEDULE, corridor_scene
 
 PART = partition_config(cell_size=CELL_SIZE, overlap=OVERLAP)
@@ -43,6 +48,12 @@ def trainings(monkeypatch):
 
     monkeypatch.setattr(trainer, "train_map", counting)
     return calls
+
+
+def _descriptors(site):
+    """The site's retrieval descriptors, by frame name order (float32)."""
+    t, _ = load_tensors(site / "retrieval.safetensors")
+    return t["descriptors"].float().numpy()
 
 
 def _mtimes(site):
@@ -71,10 +82,25 @@ def test_resume_maps_only_what_changed(scene, tmp_path, trainings):
     assert "2 cells: 2 mapped in this process, 0 kept, 0 failed" in r.stdout, r.stdout
     first = read_site(site)
     before = _mtimes(site)
-    assert sorted(before) == ["c000.acesel", "c001.acesel"]
+    assert sorted(before) == ["c000.acesel", "c000.pooled.safetensors", "c001.acesel",
+                              "c001.pooled.safetensors"]
+    assert "retrieval:" not in r.stdout, r.stdout  # the tasks pooled every frame
+    first_desc = _descriptors(site)
 
-    again = map_site(InputSpec(str(work)), site, "cpu", dict(SCHEDULE), PART, workers=0)
+    # kept cells keep their pooled vectors; a damaged file is refused and its frames encoded
+    # here, to the same descriptors
+    (site / "cells" / "c000.pooled.safetensors").write_bytes(b"not a safetensors file")
+    lines = []
+    again = map_site(InputSpec(str(work)), site, "cpu", dict(SCHEDULE), PART, workers=0,
+                     log=lines.append)
     assert trainings == [] and again.kept == ("c000", "c001") and again.mapped == ()
+    assert any(line.startswith("cell c000: pooled vectors file ") and "its frames are encoded "
+               "again here" in line for line in lines), lines
+    core = len(first.cell("c000").core_frames)
+    assert f"retrieval: {core} of {len(first_desc)} frames encoded in this process" in lines
+    np.testing.assert_allclose(_descriptors(site), first_desc, atol=2e-3)
+    (site / "cells" / "c000.pooled.safetensors").unlink()
+    del before["c000.pooled.safetensors"]
     assert _mtimes(site) == before
     assert read_site(site).cells == first.cells
 
@@ -88,6 +114,9 @@ def test_resume_maps_only_what_changed(scene, tmp_path, trainings):
     after = _mtimes(site)
     assert after["c000.acesel"] == before["c000.acesel"]
     assert after["c001.acesel"] != before["c001.acesel"]
+    assert after["c001.pooled.safetensors"] != before["c001.pooled.safetensors"]
+    assert gone not in read_pooled(site / "cells" / "c001.pooled.safetensors", first.encoder_sha256,
+                                   SCHEDULE["image_height"], GEM_P)
     m = check_site(site)
     assert gone not in m.cell("c001").frames
     assert m.cell("c000") == first.cell("c000")
@@ -124,7 +153,8 @@ def test_a_cell_that_fails_twice_is_marked_and_the_others_finish(scene, tmp_path
     c0, c1 = m.cell("c000"), m.cell("c001")
     assert (c0.status, c0.error) == ("failed", "RuntimeError: no features at all")
     assert c1.status == "done" and not (site / "cells" / "c000.acesel").exists()
-    assert sorted(p.name for p in (site / "cells").iterdir()) == ["c001.acesel"]
+    assert sorted(p.name for p in (site / "cells").iterdir()) == ["c001.acesel",
+                                                                   "c001.pooled.safetensors"]
 
 
 def test_command_errors_are_one_line(scene, tmp_path, monkeypatch, capsys):

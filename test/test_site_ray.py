@@ -80,7 +80,8 @@ def test_a_killed_task_is_retried_and_leaves_no_partial_map(local_run):
     assert int(marker.read_text()) != os.getpid(), "the hook ended a worker, not this process"
     assert "c001" in summary.mapped and not summary.failed
     cells = summary.site / "cells"
-    assert sorted(p.name for p in cells.iterdir()) == ["c000.acesel", "c001.acesel"]
+    assert sorted(p.name for p in cells.iterdir()) == ["c000.acesel", "c000.pooled.safetensors",
+                                                       "c001.acesel", "c001.pooled.safetensors"]
     check_map(cells / "c001.acesel")
 
 

@@ -2,6 +2,7 @@
 
     SITE/site.json                 the manifest: format, encoder, partition, the cells
     SITE/cells/c000.acesel ...     one ordinary map per cell
+    SITE/cells/c000.pooled.safetensors ...  its own frames' pooled features (site/pooled.py)
     SITE/retrieval.safetensors     global descriptors of the mapping frames
     SITE/partition.png             the cells and the camera positions, top view
 

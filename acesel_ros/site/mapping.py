@@ -1,5 +1,6 @@
 """Frames -> a site: the partition into cells, one ordinary map per cell (each a task, on Ray or
-in this process), the manifest, the retrieval descriptors and the partition plot.
+in this process, which also pools its own frames' retrieval vectors), the manifest, the
+retrieval descriptors (fitted here from the tasks' vectors) and the partition plot.
 
 The manifest is written before the first cell runs (every cell pending, or done where kept) and
 again as each cell finishes, so that a run cut short is resumed by running it again: a cell is
@@ -26,6 +27,8 @@ from . import runners
 from .cell_task import CellTask, InputSpec, temporaries
 from .manifest import SITE_FILE, SiteCell, SiteManifest, check_cell_map, is_site, read_site, write_site
 from .partition import Partition, partition, up_axis
+from .pooled import SUFFIX as POOLED_SUFFIX
+from .pooled import pooled_path, read_pooled
 
 CELLS_DIR = "cells"
 RETRIEVAL_FILE = "retrieval.safetensors"
@@ -107,17 +110,41 @@ def _clean(out: Path, cells: list[SiteCell]) -> None:
     """Remove what no cell of this run will keep: maps of cells to be mapped again, maps of
     cells the partition no longer has, temporaries of interrupted writes."""
     keep = {c.map for c in cells if c.status == "done"}
+    keep |= {f"{CELLS_DIR}/{pooled_path(m).name}" for m in keep}
     folder = out / CELLS_DIR
     if folder.is_dir():
         for p in folder.iterdir():
             if p.is_file() and f"{CELLS_DIR}/{p.name}" not in keep and (
-                    p.suffix == ".acesel" or p.name.startswith(".")):
+                    p.suffix == ".acesel" or p.name.endswith(POOLED_SUFFIX)
+                    or p.name.startswith(".")):
                 p.unlink()
 
 
-def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, device,
-                     image_height: int, log) -> Optional[str]:
-    """retrieval.safetensors over the frames of the finished cells; None where it cannot be."""
+def _task_vectors(out: Path, cells: list[SiteCell], encoder_sha256: str, image_height: int,
+                  log) -> dict[str, np.ndarray]:
+    """The pooled vectors the cell tasks wrote (frame name -> vector); a file that is missing
+    or fails its checks is logged and left out (its frames are encoded in this process)."""
+    from .retrieval import GEM_P
+
+    vectors: dict[str, np.ndarray] = {}
+    for c in cells:
+        path = pooled_path(out / c.map)
+        if not path.is_file():
+            continue
+        try:
+            got = read_pooled(path, encoder_sha256, image_height, GEM_P)
+        except InputError as e:
+            log(f"cell {c.name}: {e}; its frames are encoded again here")
+            continue
+        for name, v in got.items():
+            vectors.setdefault(name, v)
+    return vectors
+
+
+def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, encoder_sha256,
+                     device, image_height: int, log) -> Optional[str]:
+    """retrieval.safetensors over the frames of the finished cells, from the cell tasks' pooled
+    vectors (encoding here only the frames they lack); None where it cannot be."""
     try:
         from .retrieval import write_retrieval
     except ImportError:
@@ -133,7 +160,12 @@ def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, dev
         for n in c.frames:
             holders[n].append(c.name)
     members = [holders[n] for n in used]
-    write_retrieval(out, [index[n] for n in used], members, encoder_path, device, image_height)
+    vectors = _task_vectors(out, done, encoder_sha256, image_height, log)
+    missing = sum(n not in vectors for n in used)
+    if missing:
+        log(f"retrieval: {missing} of {len(used)} frames encoded in this process")
+    write_retrieval(out, [index[n] for n in used], members, encoder_path, device, image_height,
+                    pooled=vectors)
     return RETRIEVAL_FILE
 
 
@@ -192,7 +224,8 @@ def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dic
         f"{len(todo)} to map")
     tasks = [CellTask(name=c.name, frames=c.frames, map_path=str((out / c.map).resolve()),
                       input=input_spec, config=cfg,
-                      encoder_path=str(Path(encoder_path).resolve()) if encoder_path else None)
+                      encoder_path=str(Path(encoder_path).resolve()) if encoder_path else None,
+                      pool=c.core_frames)
              for c in todo]
     concurrent = 0
     (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
@@ -212,7 +245,8 @@ def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dic
         for tmp in temporaries(out / c.map):
             tmp.unlink(missing_ok=True)
     final = [by_name[c.name] for c in cells]
-    retrieval = _write_retrieval(out, frames, final, encoder_path, cfg.device, cfg.image_height, log)
+    retrieval = _write_retrieval(out, frames, final, encoder_path, enc_sha, cfg.device,
+                                 cfg.image_height, log)
     write_site(out, replace(manifest, cells=tuple(final), retrieval=retrieval))
     from .plots import partition_plot
 

@@ -3,7 +3,8 @@
 One vector per image from the encoder's stride-8 feature map (1 x C x h x w): GeM pooling
 (p = 3) of the rectified features, L2-normalised, then a PCA fitted on the site's own mapping
 frames (mean and the top `MAX_DIMS` principal directions, stored in the file), L2-normalised
-again. `write_retrieval` encodes every mapping frame once and writes `retrieval.safetensors`
+again. `write_retrieval` takes the frames' pooled vectors (the cell tasks', site/pooled.py,
+or encodes the frames it lacks) and writes `retrieval.safetensors`
 beside `site.json`: the frames' descriptors, their camera centres, which cells hold each frame
 and the projection. `RetrievalIndex.load` treats that file as untrusted input (names, dtypes,
 shapes, sizes, finite values, indices in range; one-line InputError naming the file and the
@@ -15,7 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -98,13 +99,24 @@ def encode_image(encoder, device: torch.device, image: np.ndarray, K: np.ndarray
     return encoder(x)
 
 
-def write_retrieval(site_dir, frames: Sequence[Frame], cells_of_frame: Sequence[Sequence[str]],
-                    encoder_path=None, device: str = "auto", image_height: int = 480,
-                    progress: bool = False) -> Path:
-    """Encode every mapping frame once and write SITE/retrieval.safetensors (atomically).
-    `cells_of_frame[i]`: the names of the cells that hold frames[i]. Returns the path."""
+def pool_frames(frames: Sequence[Frame], encoder, device: torch.device, image_height: int,
+                progress: bool = False) -> np.ndarray:
+    """N x C float32: each frame's GeM-pooled encoder features at `image_height` (unit rows)."""
     from tqdm import tqdm
 
+    out = np.zeros((len(frames), CHANNELS), np.float32)
+    for i, f in enumerate(tqdm(frames, desc="retrieval", unit="img", disable=not progress)):
+        out[i] = gem(encode_image(encoder, device, f.load_image(), f.K, int(image_height)))
+    return out
+
+
+def write_retrieval(site_dir, frames: Sequence[Frame], cells_of_frame: Sequence[Sequence[str]],
+                    encoder_path=None, device: str = "auto", image_height: int = 480,
+                    progress: bool = False,
+                    pooled: Optional[Mapping[str, np.ndarray]] = None) -> Path:
+    """Write SITE/retrieval.safetensors (atomically) over `frames`. `cells_of_frame[i]`: the
+    names of the cells that hold frames[i]. `pooled`: frame name -> its pooled vector where
+    already computed (the cell tasks'); every other frame is encoded here. Returns the path."""
     if len(frames) != len(cells_of_frame):
         raise ValueError(f"{len(frames)} frames but {len(cells_of_frame)} cell lists")
     if not 1 <= len(frames) <= MAX_FRAMES:
@@ -112,19 +124,25 @@ def write_retrieval(site_dir, frames: Sequence[Frame], cells_of_frame: Sequence[
     dev = resolve_device(device)
     encoder, sha = load_encoder(encoder_path, dev)
     names: dict[str, int] = {}
-    pairs, pooled, centres = [], [], []
-    for i, (f, cells) in enumerate(zip(tqdm(frames, desc="retrieval", unit="img",
-                                            disable=not progress), cells_of_frame)):
+    pairs, centres = [], []
+    for i, (f, cells) in enumerate(zip(frames, cells_of_frame)):
         if f.pose is None:
             raise InputError(f"{f.source or f.name}: a mapping frame needs a pose")
-        pooled.append(gem(encode_image(encoder, dev, f.load_image(), f.K, int(image_height))))
         centres.append(np.asarray(f.pose, np.float64)[:3, 3])
         for c in cells:
             pairs.append((i, names.setdefault(str(c), len(names))))
-    pooled = np.stack(pooled)
-    proj = fit_projection(pooled)
+    given = pooled or {}
+    missing = [i for i, f in enumerate(frames) if f.name not in given]
+    vectors = np.zeros((len(frames), CHANNELS), np.float32)
+    for i, f in enumerate(frames):
+        if f.name in given:
+            vectors[i] = given[f.name]
+    if missing:
+        vectors[missing] = pool_frames([frames[i] for i in missing], encoder, dev, image_height,
+                                       progress)
+    proj = fit_projection(vectors)
     tensors = {
-        DESCRIPTORS: torch.from_numpy(proj.apply(pooled).astype(np.float16)),
+        DESCRIPTORS: torch.from_numpy(proj.apply(vectors).astype(np.float16)),
         CENTRES: torch.from_numpy(np.stack(centres).astype(np.float32)),
         MEMBERSHIP: torch.tensor(pairs, dtype=torch.int32).reshape(-1, 2),
         MEAN: torch.from_numpy(proj.mean),

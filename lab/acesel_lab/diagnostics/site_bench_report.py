@@ -2,7 +2,8 @@
 
 Projected mapping wall time on W Ray workers, each a machine like this one (the cells' measured
 times unchanged): the run's serial part (the wall time less the cells' times: reading the input,
-the retrieval descriptors of every frame, the plot, all in the driver), plus Ray's start and
+the partition, the retrieval's PCA over the vectors the cell tasks pooled, the plot, all in the
+driver; each cell's time includes pooling its own frames), plus Ray's start and
 shutdown, plus the makespan of the cells over W workers (in order, each on the first worker
 free, as site/runners.py submits them), each cell's time grown by the per-task overhead
 measured with one Ray worker against in this process. A site of more cells repeats the measured
