@@ -147,10 +147,11 @@ SPECS = {p.name: p for p in PARAMS}
 
 @dataclass(frozen=True)
 class SiteOptions:
-    """How a site (map_path a site folder) is served: site/localizer.SiteLocalizer's limits."""
-    max_loaded_cells: int = 4
-    cells_per_query: int = 2
-    prior_margin_m: float = 1.0
+    """How a site (map_path a site folder) is served: site/localizer.SiteLocalizer's limits
+    (defaults: the site_* parameters')."""
+    max_loaded_cells: int = SPECS["site_max_loaded_cells"].default
+    cells_per_query: int = SPECS["site_cells_per_query"].default
+    prior_margin_m: float = SPECS["site_prior_margin_m"].default
 
 
 @dataclass(frozen=True)

@@ -132,11 +132,13 @@ def write_retrieval(site_dir, frames: Sequence[Frame], cells_of_frame: Sequence[
         for c in cells:
             pairs.append((i, names.setdefault(str(c), len(names))))
     given = pooled or {}
-    missing = [i for i, f in enumerate(frames) if f.name not in given]
     vectors = np.zeros((len(frames), CHANNELS), np.float32)
+    missing = []
     for i, f in enumerate(frames):
         if f.name in given:
             vectors[i] = given[f.name]
+        else:
+            missing.append(i)
     if missing:
         vectors[missing] = pool_frames([frames[i] for i in missing], encoder, dev, image_height,
                                        progress)
