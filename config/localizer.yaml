@@ -38,7 +38,9 @@ localizer:
     gate_max_jump_deg: 10.0     # per second elapsed (at least one second's worth)
     gate_confirm_frames: 0      # 0 = publish jumps at once
     # A site as map_path: cells held in memory (least recently used freed), cells per query,
-    # and how far around a cell's mapping cameras the prior may lie for the cell to be tried.
+    # how far around a cell's mapping cameras the prior may lie for the cell to be tried, and
+    # the inliers of a pose that ends a query before the other chosen cells run.
     site_max_loaded_cells: 4
     site_cells_per_query: 2
     site_prior_margin_m: 1.0    # metres
+    site_stop_inliers: 200

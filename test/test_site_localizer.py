@@ -35,7 +35,8 @@ def _loc(tiny_site, **kw):
 
 
 def test_without_a_prior_retrieval_finds_each_rooms_cell_and_the_pose(tiny_site, queries):
-    loc = _loc(tiny_site, max_loaded_cells=4, cells_per_query=2)
+    # no pose is strong enough to end a query early: both retrieved cells run
+    loc = _loc(tiny_site, max_loaded_cells=4, cells_per_query=2, stop_inliers=10**9)
     errors = []
     for room, frames in enumerate(queries):
         for f in frames[:3]:
@@ -55,7 +56,7 @@ def test_without_a_prior_retrieval_finds_each_rooms_cell_and_the_pose(tiny_site,
 
 def test_one_encoder_serves_every_cell_and_the_query_is_encoded_once(tiny_site, queries,
                                                                      monkeypatch):
-    loc = _loc(tiny_site, cells_per_query=3)
+    loc = _loc(tiny_site, cells_per_query=3, stop_inliers=10**9)
     calls = []
     encode = loc._encode
     monkeypatch.setattr(loc, "_encode", lambda grey: calls.append(grey.shape) or encode(grey))
@@ -64,6 +65,23 @@ def test_one_encoder_serves_every_cell_and_the_query_is_encoded_once(tiny_site, 
     assert r.ok and len(r.cells_tried) == 3 and calls == [(240, 320)]
     for name in loc.loaded_cells():
         assert loc.cell(name).encoder is loc.encoder
+
+
+def test_a_strong_pose_ends_the_query_and_a_weaker_one_lets_the_next_cell_run(tiny_site,
+                                                                              queries):
+    f = queries[1][0]
+    full = _loc(tiny_site, cells_per_query=2, stop_inliers=10**9).localize(f.load_image(), f.K)
+    assert full.ok and len(full.cells_tried) == 2 and full.cells_tried[0] == full.cell
+    strong = full.inliers
+    # the first cell's pose reaches stop_inliers: the second cell never runs, same pose
+    r = _loc(tiny_site, cells_per_query=2, stop_inliers=strong).localize(f.load_image(), f.K)
+    assert r.ok and r.cells_tried == (full.cell,) and r.inliers == strong
+    np.testing.assert_allclose(r.pose, full.pose)
+    # one inlier short of it: the pose is still confident, but the next cell runs as well
+    r = _loc(tiny_site, cells_per_query=2, stop_inliers=strong + 1).localize(f.load_image(), f.K)
+    assert r.ok and r.cells_tried == full.cells_tried and r.cell == full.cell
+    with pytest.raises(InputError, match="stop_inliers: expected an integer >= 1, got 0"):
+        _loc(tiny_site, stop_inliers=0)
 
 
 def test_the_loaded_cells_never_exceed_the_cap_and_loads_are_counted(tiny_site, queries,

@@ -134,9 +134,11 @@ def site_node(tiny_site):
 def test_the_site_parameters_set_the_cell_cache_and_cells_per_query(tiny_site, walk):
     with _active_node(tiny_site, Parameter("site_max_loaded_cells", value=1),
                       Parameter("site_cells_per_query", value=1),
-                      Parameter("site_prior_margin_m", value=0.25)) as node:
+                      Parameter("site_prior_margin_m", value=0.25),
+                      Parameter("site_stop_inliers", value=150)) as node:
         loc = node.localizer
         assert (loc.max_loaded_cells, loc.cells_per_query, loc.margin) == (1, 1, 0.25)
+        assert loc.stop_inliers == 150
         for i, f in enumerate(walk):  # room 0's queries, then room 1's
             _process(node, f, 30 + i)
         c = loc.counters()
@@ -164,8 +166,9 @@ def test_the_published_pose_is_the_prior_and_relocalize_clears_it(site_node, wal
     _process(node, walk[1], 11)
     assert loc.counters().by_prior == 1
     values = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
-    # the first query ran retrieval's two cells, the second only the prior's
-    assert values["active_cell"] == "c000" and values["cell_loads"] == "2"
+    # the first query's pose from retrieval's first cell was strong enough (site_stop_inliers)
+    # for its second cell not to run; the second query ran the prior's cell
+    assert values["active_cell"] == "c000" and values["cell_loads"] == "1"
     assert values["queries_by_prior"] == "1" and values["queries_by_retrieval"] == "1"
     # ~/relocalize: no prior, so the next query searches the whole site
     response = node._on_relocalize(Trigger.Request(), Trigger.Response())

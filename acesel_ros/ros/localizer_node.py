@@ -90,7 +90,8 @@ def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], dev
                              min_inliers=min_inliers, image_height=image_height,
                              max_loaded_cells=site.max_loaded_cells,
                              cells_per_query=site.cells_per_query,
-                             prior_margin_m=site.prior_margin_m)
+                             prior_margin_m=site.prior_margin_m,
+                             stop_inliers=site.stop_inliers)
     from ..core.localizer import Localizer
     return Localizer(map_path, encoder_path=encoder_path, device=device,
                      min_inliers=min_inliers, image_height=image_height)

@@ -141,6 +141,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "prior, or the best retrieved).", _count),
     ParamSpec("site_prior_margin_m", 1.0, "Site map_path: a cell is around the prior when its "
               "mapping cameras' bounds, grown by this many metres, contain it.", _float),
+    ParamSpec("site_stop_inliers", 200, "Site map_path: a cell's pose with this many inliers "
+              "ends the query (a weaker confident pose lets the next chosen cell run).", _count),
 )
 SPECS = {p.name: p for p in PARAMS}
 
@@ -152,6 +154,7 @@ class SiteOptions:
     max_loaded_cells: int = SPECS["site_max_loaded_cells"].default
     cells_per_query: int = SPECS["site_cells_per_query"].default
     prior_margin_m: float = SPECS["site_prior_margin_m"].default
+    stop_inliers: int = SPECS["site_stop_inliers"].default
 
 
 @dataclass(frozen=True)
@@ -246,5 +249,5 @@ def parse_config(values: Mapping[str, Any]) -> NodeConfig:
         covariance=covariance_policy(v),
         gate=gate,
         site=SiteOptions(v["site_max_loaded_cells"], v["site_cells_per_query"],
-                         v["site_prior_margin_m"]),
+                         v["site_prior_margin_m"], v["site_stop_inliers"]),
     )

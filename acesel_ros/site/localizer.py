@@ -6,8 +6,10 @@ features (`Localizer.localize_features`). Cells are chosen by a pose prior when 
 (the cells whose camera bounds, grown by `prior_margin_m`, contain the prior position, nearest
 centre first) and otherwise, or when none of those finds a confident pose, by global retrieval
 (site/retrieval.py) among the cells not tried yet. At most `cells_per_query` cells run per
-step, so a query's cost does not grow with the size of the site. Of the poses found, the
-confident one with the most inliers wins; the result names its cell.
+step, in that order, so a query's cost does not grow with the size of the site; a cell whose
+pose has at least `stop_inliers` inliers ends the step (a weaker confident pose lets the next
+chosen cell run), so most queries run one cell. Of the poses found, the confident one with the
+most inliers wins; the result names its cell.
 
 Cell maps are loaded on first use (each through `check_map`, against the site's encoder) and
 kept in a least-recently-used set of at most `max_loaded_cells`; a cell whose map fails its
@@ -35,6 +37,7 @@ from .manifest import check_cell_map, read_site, site_file
 from .retrieval import RetrievalIndex
 
 DEFAULT_MARGIN_M = 1.0
+DEFAULT_STOP_INLIERS = 200
 
 
 @dataclass
@@ -80,9 +83,11 @@ class SiteLocalizer:
     def __init__(self, site_path, encoder_path=None, device: str = "auto",
                  max_loaded_cells: int = 4, cells_per_query: int = 2,
                  min_inliers: Optional[int] = None, image_height: Optional[int] = None,
-                 prior_margin_m: float = DEFAULT_MARGIN_M, solver: Optional[SolverConfig] = None):
+                 prior_margin_m: float = DEFAULT_MARGIN_M, solver: Optional[SolverConfig] = None,
+                 stop_inliers: int = DEFAULT_STOP_INLIERS):
         self.max_loaded_cells = _count("max_loaded_cells", max_loaded_cells)
         self.cells_per_query = _count("cells_per_query", cells_per_query)
+        self.stop_inliers = _count("stop_inliers", stop_inliers)
         check_image_height(image_height)
         if (isinstance(prior_margin_m, bool) or not isinstance(prior_margin_m, (int, float))
                 or not np.isfinite(prior_margin_m) or prior_margin_m < 0):
@@ -223,7 +228,10 @@ class SiteLocalizer:
                 loc = self.cell(name)
                 if loc is not None:
                     feats, Ks = features(loc.image_height)
-                    results.append((name, loc.localize_features(feats, Ks)))
+                    r = loc.localize_features(feats, Ks)
+                    results.append((name, r))
+                    if r.ok and r.inliers >= self.stop_inliers:
+                        break
             timings["cells_ms"] += 1e3 * (time.perf_counter() - t)
 
         how = []
