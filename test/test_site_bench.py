@@ -104,6 +104,10 @@ def test_latency_has_rows_for_each_cell_count_and_runs_only_chosen_cells(bench):
         assert 1 <= float(r["cells_tried_mean"]) <= int(r["cells_tried_max"]) <= min(
             k, 4 if r["mode"] == "sequence" else 2)
         assert int(r["loads"]) <= k and len(r["cells"].split(",")) == k
+    # the same queries (those inside the first cell) at every cell count, and in the single map
+    one = _of(bench.rows, "latency_single")
+    assert len(one) == 1 and float(one[0]["query_ms"]) > 0 and 0 <= float(one[0]["ok_pct"]) <= 100
+    assert {int(r["queries"]) for r in lat + one} == {int(one[0]["queries"])}
     search = {int(r["cells"]): r for r in _of(bench.rows, "retrieval_search")}
     assert sorted(search) == [2, 10, 100, 1000]
     frames = [int(search[n]["frames"]) for n in sorted(search)]
@@ -148,6 +152,15 @@ def test_a_rerun_reuses_every_part(bench, monkeypatch):
     assert sb.main(_args(bench.out, bench.scene, "--parts", "single,site,latency")) == 0
     assert (bench.out / "site_bench.csv").read_text().count("\n") == before.count("\n")
     assert sb.main(_args(bench.out, bench.scene, "--parts", "overhead", "--report-only")) == 0
+
+
+def test_bad_overhead_modes_are_refused_with_the_flag(tmp_path, capsys):
+    for modes in ("ray1,ray3", "inproc,inproc", ","):
+        assert sb.main(["--out", str(tmp_path), "--folder", str(tmp_path),
+                        "--overhead-modes", modes]) != 0
+        err = capsys.readouterr().err
+        assert "--overhead-modes" in err and len(err.strip().splitlines()) == 1, err
+    assert not any(tmp_path.iterdir())  # refused before anything ran or was written
 
 
 def test_makespan_lies_between_the_longest_task_and_the_serial_sum():

@@ -8,6 +8,7 @@ workers and larger sites (site_bench_report.py).
         [--preset budget] [--set FIELD=VALUE ...] [--sampling STRATEGY] \
         [--overhead-preset cpu] [--overhead-set max_iterations=300 ...] \
         [--cell-size 8] [--overlap 1.5] [--parts single,site,overhead,latency] \
+        [--overhead-modes inproc,ray1,ray2] \
         [--threads N] [--latency-queries 30] [--scenes-dir runs/building/scenes]
 
 The full run on this 2-core machine (about an hour of both cores; run nothing beside it):
@@ -43,9 +44,12 @@ resumes; --report-only writes the report from what is there):
             (a fresh local cluster of --threads CPUs each time, its start and shutdown
             counted): the Ray / in-process ratio (target: 1 worker at most 1.10x).
   latency   the site part's site with 1..N of its cells done (the others pending), nearest
-            the first cell first: the median query time with retrieval and in sequence, the
-            cells each query ran and the cell loads; and the retrieval search alone over
-            synthetic descriptor sets of 10, 100 and 1000 cells of this site's frames per cell.
+            the first cell first, each asked the same queries (those inside the first cell; each
+            query on every cell count in turn, and in the single part's map when it is there):
+            the median query time with retrieval and in sequence, the cells each query ran and
+            the cell loads, beside the single map's on the same queries; and the retrieval search
+            alone over synthetic descriptor sets of 10, 100 and 1000 cells of this site's frames
+            per cell.
 
 Torch runs --threads threads in this process (default: every core, as one Ray worker does); a
 Ray task gets --threads / workers. Writes site_bench.csv, site_bench.md and site_bench.png
@@ -100,6 +104,7 @@ class Bench:
     no_depth: bool = False
     sampling: str = ""  # a sampling strategy for both presets ("": the presets' own)
     latency_queries: int = 30
+    overhead_modes: tuple[str, ...] = tuple(m for m, _ in OVERHEAD_MODES)  # in the order run
     cells_per_query: int = 2
     max_loaded_cells: int = 4
     synthetic_cells: tuple[int, ...] = SYNTHETIC_CELLS
@@ -352,7 +357,7 @@ def inside(site: Path, names: list[str], position: np.ndarray, margin: float) ->
 
 
 def latency_queries(site: Path, names: list[str], frames, n: int) -> list:
-    """Up to n of the test frames (in order, spread evenly) inside the available cells' bounds
+    """Up to n of the test frames (in order, spread evenly) inside the cells `names`' bounds
     (grown by the site localizer's prior margin); all test frames when none is."""
     from acesel_ros.site.localizer import DEFAULT_MARGIN_M
 
@@ -363,23 +368,49 @@ def latency_queries(site: Path, names: list[str], frames, n: int) -> list:
     return mine
 
 
-def part_latency_cells(b: Bench, site: Path, k: int) -> dict:
-    """Query latency with the first k cells of growth_order available."""
-    names = growth_order(site)[:k]
-    sub = subset_site(site, names, b.out / "latency" / f"k{k:03d}")
+def part_latency_cells(b: Bench, site: Path) -> list[dict]:
+    """Query latency of the same queries (those inside the first cell of growth_order) with the
+    first 1..N cells available, and in the single part's map when it is there. Every query
+    runs on every cell count (and the single map) in turn, so a change of the machine's speed
+    during the part reaches all of them alike."""
+    from acesel_ros.core.localizer import Localizer
+
+    order = growth_order(site)
     test = read_ace_folder(b.scene, "test", require_poses=True)
-    queries = latency_queries(site, names, test, b.latency_queries)
-    row = {"part": "latency", "cells_available": k, "cells": ",".join(names), "queries": len(queries)}
+    queries = latency_queries(site, order[:1], test, b.latency_queries)
+    subs = [subset_site(site, order[:k], b.out / "latency" / f"k{k:03d}")
+            for k in range(1, len(order) + 1)]
+    single_map = b.out / "maps" / f"{b.key('single')}.acesel"
+    single = Localizer(single_map, device=b.device) if single_map.is_file() else None
+    single_rows: list[dict] = []
+    rows = []
     for mode, sequence in (("retrieval", False), ("sequence", True)):
-        loc = site_localizer(b, sub)
-        rows = run_site_queries(loc, queries, sequence)
-        ms = [r["time_ms"] for r in rows]
-        row[mode] = {"query_ms": round(float(np.median(ms)), 1),
+        locs = [site_localizer(b, sub) for sub in subs]
+        done: list[list[dict]] = [[] for _ in locs]
+        for f in queries:
+            if single is not None and not sequence:
+                r = single.localize(f.load_image(), f.K)
+                single_rows.append({"ok": r.ok, "time_ms": r.time_ms})
+            for loc, mine in zip(locs, done):
+                mine += run_site_queries(loc, [f], sequence)
+        for k, (loc, mine) in enumerate(zip(locs, done), start=1):
+            if mode == "retrieval":
+                rows.append({"part": "latency", "cells_available": k,
+                             "cells": ",".join(order[:k]), "queries": len(queries)})
+            ms = [r["time_ms"] for r in mine]
+            rows[k - 1][mode] = {"query_ms": round(float(np.median(ms)), 1),
+                                 "query_ms_mean": round(float(np.mean(ms)), 1),
+                                 "ok_pct": round(100.0 * sum(r["ok"] for r in mine) / len(mine), 1),
+                                 **site_stats(loc, mine)}
+    for sub in subs:
+        shutil.rmtree(sub, ignore_errors=True)
+    if single_rows:
+        ms = [r["time_ms"] for r in single_rows]
+        rows.append({"part": "latency_single", "queries": len(queries),
+                     "query_ms": round(float(np.median(ms)), 1),
                      "query_ms_mean": round(float(np.mean(ms)), 1),
-                     "ok_pct": round(100.0 * sum(r["ok"] for r in rows) / len(rows), 1),
-                     **site_stats(loc, rows)}
-    shutil.rmtree(sub, ignore_errors=True)
-    return row
+                     "ok_pct": round(100.0 * sum(r["ok"] for r in single_rows) / len(ms), 1)})
+    return rows
 
 
 def retrieval_search(cells: int, frames_per_cell: int, dims: int, k: int,
@@ -432,13 +463,16 @@ def part_latency(b: Bench, site_row: dict, report_only: bool) -> list[dict]:
         return []
     n, per_cell, dims = site_shape(site)
     tag = f"latency__{site.name}__q{b.latency_queries}-c{b.cells_per_query}-l{b.max_loaded_cells}"
-    rows = []
-    for k in range(1, n + 1):
-        r = cached(b, f"{tag}__k{k:03d}", lambda k=k: part_latency_cells(b, site, k), report_only)
-        if r is not None:
-            rows.append(r)
-            print(f"latency: {k}/{n} cells: retrieval {r['retrieval']['query_ms']} ms, "
-                  f"sequence {r['sequence']['query_ms']} ms", flush=True)
+    got = cached(b, f"{tag}__same-queries", lambda: {"rows": part_latency_cells(b, site)},
+                 report_only)
+    rows = list(got["rows"]) if got else []
+    for r in rows:
+        if r["part"] == "latency_single":
+            print(f"latency: the single map, same queries: {r['query_ms']} ms", flush=True)
+        else:
+            print(f"latency: {r['cells_available']}/{n} cells: retrieval "
+                  f"{r['retrieval']['query_ms']} ms, sequence {r['sequence']['query_ms']} ms",
+                  flush=True)
     for cells in sorted({n, *b.synthetic_cells}):
         r = cached(b, f"search__n{cells}-f{per_cell}-d{dims}-k{b.cells_per_query}",
                    lambda cells=cells: retrieval_search(cells, per_cell, dims, b.cells_per_query),
@@ -461,7 +495,8 @@ def run_bench(b: Bench, parts: tuple[str, ...], report_only: bool = False) -> li
         if part == "site":
             results["site"] = cached(b, site_key, lambda: part_site(b), report_only)
         if part == "overhead":
-            for mode, workers in OVERHEAD_MODES:
+            workers_of = dict(OVERHEAD_MODES)
+            for mode, workers in ((m, workers_of[m]) for m in b.overhead_modes):
                 r = cached(b, b.key(f"overhead_{mode}", overhead=True),
                            lambda mode=mode, w=workers: part_overhead(b, mode, w), report_only)
                 if r is not None:
@@ -506,6 +541,9 @@ def _main(argv) -> int:
     p.add_argument("--overhead-preset", default="cpu",
                    help="a fixed schedule (no time budget) for the Ray overhead part")
     p.add_argument("--overhead-set", action="append", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--overhead-modes", default=",".join(m for m, _ in OVERHEAD_MODES),
+                   help="the overhead part's runs, in the order they run (a second --out with "
+                        "another order shows how much the machine's speed drifts)")
     p.add_argument("--sampling", default="", choices=["", *STRATEGIES],
                    help="sampling strategy of both presets (as acesel-map --sampling)")
     p.add_argument("--cell-size", type=float, default=PartitionConfig.cell_size)
@@ -525,6 +563,11 @@ def _main(argv) -> int:
         raise InputError(f"--parts: {unknown[0] if unknown else '(none)'} is not one of {', '.join(PARTS)}")
     if args.threads < 1 or args.latency_queries < 1:
         raise InputError("--threads and --latency-queries: expected at least 1")
+    modes = tuple(m.strip() for m in args.overhead_modes.split(",") if m.strip())
+    bad = sorted(set(modes) - set(dict(OVERHEAD_MODES))) or ([] if modes else ["(none)"])
+    if bad or len(set(modes)) < len(modes):
+        raise InputError(f"--overhead-modes: {bad[0] if bad else 'a mode twice'}: expected some "
+                         f"of {', '.join(dict(OVERHEAD_MODES))}, each once")
     out = Path(args.out)
     over = settings(argparse.Namespace(set=args.set))
     over_o = settings(argparse.Namespace(set=args.overhead_set))
@@ -537,7 +580,8 @@ def _main(argv) -> int:
               partition=partition_config(cell_size=args.cell_size, overlap=args.overlap),
               threads=args.threads, device=args.device, no_depth=args.no_depth,
               sampling=args.sampling,
-              latency_queries=args.latency_queries, cells_per_query=args.cells_per_query,
+              latency_queries=args.latency_queries, overhead_modes=modes,
+              cells_per_query=args.cells_per_query,
               max_loaded_cells=args.max_loaded_cells)
     run_bench(b, parts, args.report_only)
     return 0

@@ -189,12 +189,16 @@ def markdown(rows: list[dict], results: dict) -> str:
         out += _table(of("site_cell"), ["name", "status", "frames", "core_frames", "time_s", "centre"]) + [""]
     if of("latency"):
         out += ["## Query latency against the cells available (measured)", "",
-                "The site with its first k cells done (nearest the first cell first); queries "
-                "inside those cells.", ""]
+                "The site with its first k cells done (nearest the first cell first), each asked "
+                "the same queries (those inside the first cell), every query on every count in "
+                "turn.", ""]
         out += _table(of("latency"), ["cells_available", "mode", "queries", "query_ms", "query_ms_mean",
                                       "ok_pct", "cells_tried_mean", "cells_tried_max", "by_prior",
                                       "by_retrieval", "loads", "evictions", "encoder_ms",
                                       "retrieval_ms", "cells_ms"]) + [""]
+    if of("latency_single"):
+        out += ["The single map, the same queries in the same turns:", ""]
+        out += _table(of("latency_single"), ["queries", "query_ms", "query_ms_mean", "ok_pct"]) + [""]
     if of("retrieval_search"):
         out += ["## Retrieval search alone (measured, synthetic descriptors)", ""]
         out += _table(of("retrieval_search"), ["cells", "frames_per_cell", "frames", "dims", "search_ms",
@@ -321,6 +325,9 @@ def summary(results: dict) -> str:
         ms = {r["cells_available"]: r["retrieval"]["query_ms"] for r in lat}
         lines.append("query ms (retrieval) by cells available: "
                      + ", ".join(f"{k}: {v}" for k, v in sorted(ms.items())))
+    one = [r for r in results.get("latency", []) if r["part"] == "latency_single"]
+    if one:
+        lines.append(f"query ms of the single map on the same queries: {one[0]['query_ms']}")
     proj = query_projections(results.get("latency", []))
     if proj:
         lines.append("PROJECTED query ms (retrieval) by site cells: "
