@@ -368,6 +368,14 @@ def latency_queries(site: Path, names: list[str], frames, n: int) -> list:
     return mine
 
 
+def query_times(rows: list[dict]) -> dict:
+    """Median and mean time and the share localized of query rows (ok, time_ms)."""
+    ms = [r["time_ms"] for r in rows]
+    return {"query_ms": round(float(np.median(ms)), 1),
+            "query_ms_mean": round(float(np.mean(ms)), 1),
+            "ok_pct": round(100.0 * sum(r["ok"] for r in rows) / len(rows), 1)}
+
+
 def part_latency_cells(b: Bench, site: Path) -> list[dict]:
     """Query latency of the same queries (those inside the first cell of growth_order) with the
     first 1..N cells available, and in the single part's map when it is there. Every query
@@ -383,7 +391,8 @@ def part_latency_cells(b: Bench, site: Path) -> list[dict]:
     single_map = b.out / "maps" / f"{b.key('single')}.acesel"
     single = Localizer(single_map, device=b.device) if single_map.is_file() else None
     single_rows: list[dict] = []
-    rows = []
+    rows = [{"part": "latency", "cells_available": k, "cells": ",".join(order[:k]),
+             "queries": len(queries)} for k in range(1, len(order) + 1)]
     for mode, sequence in (("retrieval", False), ("sequence", True)):
         locs = [site_localizer(b, sub) for sub in subs]
         done: list[list[dict]] = [[] for _ in locs]
@@ -393,23 +402,12 @@ def part_latency_cells(b: Bench, site: Path) -> list[dict]:
                 single_rows.append({"ok": r.ok, "time_ms": r.time_ms})
             for loc, mine in zip(locs, done):
                 mine += run_site_queries(loc, [f], sequence)
-        for k, (loc, mine) in enumerate(zip(locs, done), start=1):
-            if mode == "retrieval":
-                rows.append({"part": "latency", "cells_available": k,
-                             "cells": ",".join(order[:k]), "queries": len(queries)})
-            ms = [r["time_ms"] for r in mine]
-            rows[k - 1][mode] = {"query_ms": round(float(np.median(ms)), 1),
-                                 "query_ms_mean": round(float(np.mean(ms)), 1),
-                                 "ok_pct": round(100.0 * sum(r["ok"] for r in mine) / len(mine), 1),
-                                 **site_stats(loc, mine)}
+        for row, loc, mine in zip(rows, locs, done):
+            row[mode] = {**query_times(mine), **site_stats(loc, mine)}
     for sub in subs:
         shutil.rmtree(sub, ignore_errors=True)
     if single_rows:
-        ms = [r["time_ms"] for r in single_rows]
-        rows.append({"part": "latency_single", "queries": len(queries),
-                     "query_ms": round(float(np.median(ms)), 1),
-                     "query_ms_mean": round(float(np.mean(ms)), 1),
-                     "ok_pct": round(100.0 * sum(r["ok"] for r in single_rows) / len(ms), 1)})
+        rows.append({"part": "latency_single", "queries": len(queries), **query_times(single_rows)})
     return rows
 
 
@@ -564,10 +562,10 @@ def _main(argv) -> int:
     if args.threads < 1 or args.latency_queries < 1:
         raise InputError("--threads and --latency-queries: expected at least 1")
     modes = tuple(m.strip() for m in args.overhead_modes.split(",") if m.strip())
-    bad = sorted(set(modes) - set(dict(OVERHEAD_MODES))) or ([] if modes else ["(none)"])
-    if bad or len(set(modes)) < len(modes):
-        raise InputError(f"--overhead-modes: {bad[0] if bad else 'a mode twice'}: expected some "
-                         f"of {', '.join(dict(OVERHEAD_MODES))}, each once")
+    known = dict(OVERHEAD_MODES)
+    if not modes or len(set(modes)) < len(modes) or not set(modes) <= set(known):
+        raise InputError(f"--overhead-modes: {args.overhead_modes!r}: expected some of "
+                         f"{', '.join(known)}, each once")
     out = Path(args.out)
     over = settings(argparse.Namespace(set=args.set))
     over_o = settings(argparse.Namespace(set=args.overhead_set))
