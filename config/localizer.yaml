@@ -12,6 +12,9 @@ localizer:
     max_rate_hz: 5.0          # images arriving faster are dropped (0 = no limit)
     image_height: 0           # height the network runs at; 0 = the height the map was trained at
     image_transport: raw      # raw: sensor_msgs/Image on `image`; compressed: `image/compressed`
+    # QoS of image + camera_info: auto (reliable when all publishers are, else best effort),
+    # sensor_data (best effort) or reliable; qos_overrides.<topic>.subscription.* win
+    image_qos: auto
     # Camera-to-base extrinsic: camera_to_base is the camera optical frame's pose in base_frame.
     # base_frame "" = publish the camera optical frame itself.
     base_frame: ""

@@ -5,6 +5,7 @@ The test side has its own rclpy Context spun on a background thread.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -102,6 +103,38 @@ def launch_fake_node(tmp_path, namespace: str, params: dict, remaps=(), **env) -
     return NodeProcess(args, node_env(tmp_path / "ros_log", **env))
 
 
+@contextlib.contextmanager
+def running(tmp_path, params=None, remaps=(), compressed=False, image_topic=None,
+            reliable=False, override=None, **env):
+    """The fake node (launch_fake_node) in a new namespace with a Client beside it, once the
+    node is ready and subscribed to the client's topics: yields (process, client).
+    `reliable`: the client publishes reliable; `override`: the node gets the QoS override
+    qos_overrides.<ns>/image.subscription.reliability."""
+    ns = unique_namespace()
+    p = {"map_path": "unused-by-the-fake.acesel", "max_rate_hz": 0.0}
+    p.update(params or {})
+    if override:  # ROS's QoS override of the image subscription's reliability
+        p[f"qos_overrides.{ns}/image.subscription.reliability"] = override
+    proc = launch_fake_node(tmp_path, ns, p, remaps=remaps, **env)
+    client = None
+    try:
+        client = Client(ns, image_topic=image_topic and f"{ns}/{image_topic}",
+                        compressed=compressed, reliable=reliable)
+        assert proc.wait_log("ready:", 60), f"node did not start:\n{proc.log}"
+        assert client.wait_subscribers(15), f"node never subscribed:\n{proc.log}"
+        yield proc, client
+    finally:
+        if client is not None:
+            client.close()
+        proc.stop()
+
+
+def last_diag_values(client) -> dict:
+    with client.lock:
+        st = client.diagnostics[-1] if client.diagnostics else None
+    return {} if st is None else {kv.key: kv.value for kv in st.values}
+
+
 def _param_text(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -179,7 +212,7 @@ class Client:
     """Test-side ROS node: publishes to the node under test, records what it publishes."""
 
     def __init__(self, namespace: str, image_topic: str | None = None,
-                 compressed: bool = False):
+                 compressed: bool = False, reliable: bool = False):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
@@ -199,14 +232,17 @@ class Client:
         self._services = {}
         self.poses, self.poses_cov, self.diagnostics, self.initialposes = [], [], [], []
         img_topic = image_topic or f"{namespace}/image"
+        # reliable: ROS's default publisher QoS (reliable, keep last 10), as many camera
+        # drivers keep; else sensor data (best effort)
+        pub_qos = (QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE) if reliable
+                   else qos_profile_sensor_data)
         if compressed:
             self.image_pub = self.node.create_publisher(
-                CompressedImage, img_topic + "/compressed", qos_profile_sensor_data)
+                CompressedImage, img_topic + "/compressed", pub_qos)
         else:
-            self.image_pub = self.node.create_publisher(Image, img_topic,
-                                                        qos_profile_sensor_data)
+            self.image_pub = self.node.create_publisher(Image, img_topic, pub_qos)
         self.info_pub = self.node.create_publisher(CameraInfo, f"{namespace}/camera_info",
-                                                   qos_profile_sensor_data)
+                                                   pub_qos)
         self.node.create_subscription(PoseStamped, f"{namespace}/pose",
                                       self._rec(self.poses), 50)
         self.node.create_subscription(PoseWithCovarianceStamped,

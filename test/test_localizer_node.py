@@ -3,7 +3,6 @@ the product node with a fake engine injected), this process publishes images and
 and checks what comes back. Own ROS domain per run, a namespace per test, bounded waits."""
 from __future__ import annotations
 
-import contextlib
 import math
 import subprocess
 import sys
@@ -20,30 +19,11 @@ from acesel_ros.io.stamp import stamp_to_ns
 from acesel_ros.ros.node_config import defaults
 
 from fake_localizer_node import COV_DIAG, FAKE_R
-from ros_harness import (ROOT, Client, camera_info_msg, grey, image_msg, launch_fake_node,
-                         node_env, stamp, unique_namespace, wait_until)
+from ros_harness import (ROOT, camera_info_msg, grey, image_msg, last_diag_values, node_env,
+                         running, stamp, wait_until)
 
 K = np.array([[50.0, 0, 32.0], [0, 50.0, 24.0], [0, 0, 1]])
 W, H = 64, 48
-
-
-@contextlib.contextmanager
-def running(tmp_path, params=None, remaps=(), compressed=False, image_topic=None, **env):
-    ns = unique_namespace()
-    p = {"map_path": "unused-by-the-fake.acesel", "max_rate_hz": 0.0}
-    p.update(params or {})
-    proc = launch_fake_node(tmp_path, ns, p, remaps=remaps, **env)
-    client = None
-    try:
-        client = Client(ns, image_topic=image_topic and f"{ns}/{image_topic}",
-                        compressed=compressed)
-        assert proc.wait_log("ready:", 60), f"node did not start:\n{proc.log}"
-        assert client.wait_subscribers(15), f"node never subscribed:\n{proc.log}"
-        yield proc, client
-    finally:
-        if client is not None:
-            client.close()
-        proc.stop()
 
 
 def info():
@@ -59,12 +39,6 @@ def send_until_stamp(client, img_msg, timeout=15.0):
     want = stamp_to_ns(img_msg.header.stamp)
     return client.publish_until([(client.info_pub, info()), (client.image_pub, img_msg)],
                                 lambda: want in client.stamps_ns(), timeout, period=0.2)
-
-
-def last_diag_values(client) -> dict:
-    with client.lock:
-        st = client.diagnostics[-1] if client.diagnostics else None
-    return {} if st is None else {kv.key: kv.value for kv in st.values}
 
 
 def test_pose_has_image_stamp_map_frame_values_and_covariance(tmp_path):

@@ -43,6 +43,9 @@ class LocalizationResult:
     time_ms: float
     timings: dict = field(default_factory=dict)
     head: int = -1  # the pose's source: head j, or num_heads for the scene memory
+    # the pose's RANSAC inliers as pixels of the image given to `localize` (N x 2, x y);
+    # localize_features gives them at the model height, where its K is
+    inlier_px: Optional[np.ndarray] = None
 
 
 def check_image_height(image_height) -> None:
@@ -63,6 +66,14 @@ def query_image(image: np.ndarray, K: np.ndarray, height: int) -> tuple[np.ndarr
     if not valid_intrinsics(K):
         raise InputError(f"K: invalid intrinsics {np.asarray(K).ravel().tolist()}")
     return resize_to_height(to_grey(image), K, height)
+
+
+def to_image_pixels(px: Optional[np.ndarray], image_hw, model_hw) -> Optional[np.ndarray]:
+    """Pixels at the model height (`query_image`'s resize) -> pixels of the image given."""
+    if px is None:
+        return None
+    sx, sy = image_hw[1] / model_hw[1], image_hw[0] / model_hw[0]
+    return (px + 0.5) * np.array([sx, sy]) - 0.5
 
 
 @torch.no_grad()
@@ -159,6 +170,7 @@ class Localizer:
         encoder_ms = 1e3 * (time.perf_counter() - t1)
         res = self.localize_features(feats, Ks)
         res.timings["encoder_ms"] = encoder_ms
+        res.inlier_px = to_image_pixels(res.inlier_px, image.shape[:2], grey.shape[:2])
         res.time_ms = 1e3 * (time.perf_counter() - t0)
         return res
 
@@ -187,5 +199,8 @@ class Localizer:
                     best, best_j = res, j
             timings["ransac_ms"] += 1e3 * (time.perf_counter() - t3)
         total = 1e3 * (time.perf_counter() - t0)
+        mask = best.inlier_mask
+        inlier_px = pix[mask] if mask is not None and len(mask) == len(pix) else None
         return LocalizationResult(bool(best.ok), best.pose if best.ok else None, int(best.inliers),
-                                  best.covariance if best.ok else None, total, timings, best_j)
+                                  best.covariance if best.ok else None, total, timings, best_j,
+                                  inlier_px)

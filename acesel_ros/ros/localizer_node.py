@@ -35,7 +35,7 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
@@ -47,8 +47,8 @@ from ..io.camera_image import camera_image
 from ..io.camera_info import CameraModel, camera_model_from_msg, is_rectified_topic
 from ..io.errors import DecodeError
 from ..io.pose import extrinsic_matrix, usable_pose
-from ..io.stamp import stamp_to_sec
-from . import process
+from ..io.stamp import stamp_to_ns, stamp_to_sec
+from . import debug_image, image_qos, process
 from .conversions import pose_stamped, pose_with_covariance_stamped
 from .diagnostics import diagnostic_array
 from .initialpose import OwnMessages, prior_from_initialpose
@@ -57,7 +57,8 @@ from .log_throttle import LogThrottle
 from .node_config import (PARAMS, SPECS, NodeConfig, SiteOptions, check_initialpose,
                           check_runtime, check_value, covariance_policy, parse_config)
 from .relocalize import Answer, RelocalizeRequests
-from .stats import NodeStats
+from .stats import WARN, NodeStats
+from .transport_loss import TransportLoss
 from .worker import InferenceWorker
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
@@ -65,6 +66,8 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # what AMCL subscribes `initialpose` with (rclcpp::SystemDefaultsQoS: reliable, volatile)
 INITIALPOSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+DEBUG_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+INPUT_CHECK_S = 1.0  # how often the inputs' publishers and losses are looked at
 
 LocalizerFactory = Callable[..., Any]
 
@@ -174,8 +177,12 @@ class LocalizerNode(LifecycleNode):
         self._output: Optional[PoseOutput] = None
         self._gate: Optional[SequenceGate] = None
         self._pose_pub = self._pose_cov_pub = self._initialpose_pub = None
+        self._debug_pub = None
         self._worker: Optional[InferenceWorker] = None
         self._subscriptions_made: list = []
+        self._inputs: dict = {}  # "image" / "camera_info" -> (subscription, QosChoice)
+        self._input_timer = None
+        self._loss: Optional[TransportLoss] = None
         self._camera: Optional[CameraModel] = None
         self._camera_error: Optional[str] = None
         self._camera_key = None
@@ -183,6 +190,7 @@ class LocalizerNode(LifecycleNode):
         self._last_verdict = ""
         self._prior_source = "none"  # a site's prior: "none", "published" or "initialpose"
         self._initialpose_topic = "initialpose"
+        self._loss_report = None
 
     @property
     def state(self) -> str:
@@ -206,7 +214,7 @@ class LocalizerNode(LifecycleNode):
             T_base_cam = (extrinsic_matrix(cfg.camera_to_base, "parameter camera_to_base")
                           if cfg.base_frame else None)
             # the solver's own bar is the gate's lowest one; the gate applies min_inliers
-            solver_min = cfg.gate.low_inliers if cfg.gate.uses_low_inliers else cfg.min_inliers
+            solver_min = self._solver_min(cfg)
             localizer = self._factory(map_path=cfg.map_path, encoder_path=cfg.encoder_path,
                                       device=cfg.device, min_inliers=solver_min,
                                       image_height=cfg.image_height, site=cfg.site)
@@ -221,6 +229,7 @@ class LocalizerNode(LifecycleNode):
                                                              "pose_with_covariance", RELIABLE)
         self._initialpose_pub = self.create_lifecycle_publisher(
             PoseWithCovarianceStamped, "initialpose", INITIALPOSE_QOS)
+        self._debug_pub = self.create_lifecycle_publisher(Image, "~/debug_image", DEBUG_QOS)
         self.get_logger().info(f"configured: map {cfg.map_path}")
         return SUCCESS
 
@@ -236,19 +245,13 @@ class LocalizerNode(LifecycleNode):
         self._worker.start()
         # each kept as soon as made, so that on_error destroys what a failure left behind
         made = self._subscriptions_made
-        if cfg.image_transport == "compressed":
-            self._image_topic = self.resolve_topic_name("image") + "/compressed"
-            made.append(self.create_subscription(CompressedImage, self._image_topic,
-                                                 lambda m: self._on_image(m, True),
-                                                 qos_profile_sensor_data))
-        else:
-            self._image_topic = self.resolve_topic_name("image")
-            made.append(self.create_subscription(Image, "image",
-                                                 lambda m: self._on_image(m, False),
-                                                 qos_profile_sensor_data))
+        self._image_topic = self.resolve_topic_name("image") + (
+            "/compressed" if cfg.image_transport == "compressed" else "")
         self._info_topic = self.resolve_topic_name("camera_info")
-        made.append(self.create_subscription(CameraInfo, "camera_info", self._on_camera_info,
-                                             qos_profile_sensor_data))
+        self._loss = TransportLoss()
+        for name in ("image", "camera_info"):
+            self._subscribe_input(name, self._input_choice(name))
+        self._input_timer = self.create_timer(INPUT_CHECK_S, self._check_inputs)
         prior = ""
         if self._is_site():  # a pose prior from RViz / Nav2 (a single map has no prior)
             self._initialpose_topic = self.resolve_topic_name("initialpose")
@@ -261,14 +264,93 @@ class LocalizerNode(LifecycleNode):
         self.get_logger().info(
             f"ready: map {cfg.map_path}; {self._image_topic} + {self._info_topic} -> "
             f"{self.resolve_topic_name('pose')} ({what} pose in '{cfg.map_frame}'), "
-            f"min_inliers {cfg.min_inliers}, max_rate_hz {cfg.max_rate_hz:g}{prior}")
+            f"min_inliers {cfg.min_inliers}, max_rate_hz {cfg.max_rate_hz:g}{prior}; "
+            f"QoS image {self._qos_text('image')}, camera_info {self._qos_text('camera_info')}")
         return SUCCESS
+
+    # ----- input subscriptions and their QoS (ros/image_qos.py) -----
+    def _input_topic(self, name: str) -> str:
+        return self._image_topic if name == "image" else self._info_topic
+
+    def _overrides(self, name: str):
+        """The policies of input `name` that qos_overrides.* parameters set."""
+        given = getattr(self, "_parameter_overrides", {})  # --ros-args / params file values
+        return image_qos.overridden(self._input_topic(name), given)
+
+    def _input_choice(self, name: str) -> image_qos.QosChoice:
+        """Reliable or best effort for input `name`, by image_qos and the topic's publishers
+        (a reliability override: what it says)."""
+        from rclpy.qos import QoSPolicyKind
+        if QoSPolicyKind.RELIABILITY in self._overrides(name):
+            return image_qos.QosChoice(False, "qos_overrides")  # the override decides
+        offered = [info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for info in self.get_publishers_info_by_topic(self._input_topic(name))]
+        return image_qos.choose(self.config.image_qos, offered)
+
+    def _subscribe_input(self, name: str, choice: image_qos.QosChoice) -> None:
+        """(Re-)create the subscription of input `name` with `choice`, the user's QoS
+        overrides applied on top."""
+        old = self._inputs.pop(name, None)
+        if old is not None:
+            self.destroy_subscription(old[0])
+            self._subscriptions_made.remove(old[0])
+        topic = self._input_topic(name)
+        depth = image_qos.IMAGE_DEPTH if name == "image" else image_qos.INFO_DEPTH
+        overriding = image_qos.overriding_options(topic, getattr(self, "_parameter_overrides", {}))
+        if name == "camera_info":
+            msg_type, callback = CameraInfo, self._on_camera_info
+        elif self.config.image_transport == "compressed":
+            msg_type, callback = CompressedImage, lambda m: self._on_image(m, True)
+        else:
+            msg_type, callback = Image, lambda m: self._on_image(m, False)
+        sub = self.create_subscription(msg_type, topic, callback,
+                                       image_qos.profile(choice, depth),
+                                       qos_overriding_options=overriding)
+        self._subscriptions_made.append(sub)
+        self._inputs[name] = (sub, choice)
+
+    def _qos_text(self, name: str) -> str:
+        got = self._inputs.get(name)
+        if got is None:
+            return "none"
+        sub, choice = got
+        return f"{image_qos.describe(sub.qos_profile)} ({choice.reason})"
+
+    def _check_inputs(self) -> None:
+        """Every INPUT_CHECK_S while active: follow the publishers' QoS (image_qos auto) and
+        warn when images arrive at well under camera_info's rate."""
+        if not self._active or self.config is None:
+            return
+        for name in ("image", "camera_info"):
+            got = self._inputs.get(name)
+            if got is None or self.config.image_qos != "auto":
+                continue
+            choice = self._input_choice(name)
+            if choice.reliable != got[1].reliable:
+                self._subscribe_input(name, choice)
+                self.get_logger().info(f"{self._input_topic(name)}: now subscribed "
+                                       f"{self._qos_text(name)}")
+        loss = self._loss.check() if self._loss is not None else None
+        self._loss_report = loss
+        if loss is not None and loss.lossy:
+            self._warn(
+                f"images on {self._image_topic} arrive at {loss.image_rate_hz:.1f} Hz against "
+                f"{loss.info_rate_hz:.1f} Hz of camera_info on {self._info_topic}: about "
+                f"{100 * loss.lost_fraction:.0f} % of the frames are lost in transport "
+                f"({loss.lost_total} so far). Remedies: a reliable publisher with image_qos "
+                f"auto or reliable (now {self._qos_text('image')}), image_transport:="
+                "compressed, or a Fast DDS profile for large data (config/fastdds_shm.xml, "
+                "FASTDDS_BUILTIN_TRANSPORTS=LARGE_DATA; docs/ros_node.md, \"Transport\")")
 
     def _stop_activity(self) -> None:
         self._active = False
         for sub in self._subscriptions_made:
             self.destroy_subscription(sub)
         self._subscriptions_made = []
+        self._inputs = {}
+        if self._input_timer is not None:
+            self.destroy_timer(self._input_timer)
+            self._input_timer = None
         if self._worker is not None:
             self._worker.stop(timeout=2.0)
             self._worker = None
@@ -282,7 +364,7 @@ class LocalizerNode(LifecycleNode):
         return SUCCESS
 
     def _free(self) -> None:
-        for pub in (self._pose_pub, self._pose_cov_pub, self._initialpose_pub):
+        for pub in (self._pose_pub, self._pose_cov_pub, self._initialpose_pub, self._debug_pub):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
         self._release()
@@ -423,6 +505,9 @@ class LocalizerNode(LifecycleNode):
 
     # ----- callbacks (executor thread; never block) -----
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        loss = self._loss
+        if loss is not None:
+            loss.on_info(stamp_to_ns(msg.header.stamp))
         key = (tuple(msg.k), tuple(msg.d), tuple(msg.p), msg.distortion_model, msg.width,
                msg.height, msg.binning_x, msg.binning_y, msg.roi.width, msg.roi.height)
         if key == self._camera_key:
@@ -441,6 +526,9 @@ class LocalizerNode(LifecycleNode):
         if not self._active or worker is None:
             return
         self.stats.received()
+        loss = self._loss
+        if loss is not None:
+            loss.on_image(stamp_to_ns(msg.header.stamp))
         camera = self._camera
         if camera is None:
             if self._camera_error:
@@ -476,6 +564,8 @@ class LocalizerNode(LifecycleNode):
         self.stats.processed(result.inliers, inference_ms)
         if not result.ok or result.pose is None:
             self._last_verdict = f"{result.inliers} inliers"
+            self._debug(job, img, result, False, f"below the solver's bar "
+                        f"({self._solver_min(cfg)} inliers): not published")
             return
         if not usable_pose(result.pose):
             self._fail("localizer returned a pose that is not a finite rigid transform")
@@ -484,6 +574,8 @@ class LocalizerNode(LifecycleNode):
         stamp, frame = job.msg.header.stamp, cfg.map_frame
         verdict = gate.feed(stamp_to_sec(stamp), T, result.inliers)
         self._last_verdict = verdict.reason
+        self._debug(job, img, result, verdict.accepted,
+                    f"{'published' if verdict.accepted else 'not published'}: {verdict.reason}")
         if not verdict.accepted or not self._current(job):
             return
         self._set_prior(result.pose, "published")  # a site: where to look first next time
@@ -502,6 +594,21 @@ class LocalizerNode(LifecycleNode):
             if not self._requests.answer(job.received, Answer(True, msg, result.inliers)):
                 self.get_logger().info(msg)
         self.stats.published((time.monotonic() - job.received) * 1e3)
+
+    @staticmethod
+    def _solver_min(cfg: NodeConfig) -> int:
+        return cfg.gate.low_inliers if cfg.gate.uses_low_inliers else cfg.min_inliers
+
+    def _debug(self, job: _Job, img, result, published: bool, why: str) -> None:
+        """~/debug_image, only while someone subscribes: the query with its inliers and the
+        verdict."""
+        pub = self._debug_pub
+        if pub is None or pub.get_subscription_count() == 0:
+            return
+        cell = getattr(result, "cell", "")
+        lines = [f"{result.inliers} inliers" + (f", cell {cell}" if cell else ""), why]
+        rgb = debug_image.draw(img, getattr(result, "inlier_px", None), lines, published)
+        pub.publish(debug_image.image_msg(rgb, job.msg.header))
 
     def _on_worker_error(self, exc: Exception) -> None:
         if self._active:
@@ -529,11 +636,22 @@ class LocalizerNode(LifecycleNode):
         site = getattr(localizer, "diagnostic_values", None)  # a site: active cell, loads
         extra = [*site(), ("prior_source", self._prior_source),
                  *((f"initialposes_{k}", str(v)) for k, v in self._initialpose_counts.items())
-                 ] if site else ()
+                 ] if site else []
+        window = self.stats.window(worker.dropped if worker else 0)
+        loss = self._loss_report
+        extra = [("image_qos", self._qos_text("image")),
+                 ("camera_info_qos", self._qos_text("camera_info")),
+                 ("camera_info_rate_hz", f"{loss.info_rate_hz:.2f}" if loss else "n/a"),
+                 ("images_lost_in_transport", str(loss.lost_total) if loss else "0"),
+                 *extra]
+        if loss is not None and loss.lossy and window.level < WARN:
+            window = window._replace(level=WARN, message=(
+                f"{window.message}; about {100 * loss.lost_fraction:.0f} % of the images are "
+                "lost in transport"))
         return diagnostic_array(
             node_name=self.get_fully_qualified_name(),
             map_path=str(self.get_parameter("map_path").value), state=self.state,
-            failure=failure, window=self.stats.window(worker.dropped if worker else 0),
+            failure=failure, window=window,
             gate_counts=gate.counts if gate is not None else None,
             stamp=self.get_clock().now().to_msg(), extra=extra)
 

@@ -17,6 +17,7 @@ from ..core.gating import GateConfig
 
 DEVICES = ("auto", "cpu", "cuda")
 TRANSPORTS = ("raw", "compressed")
+IMAGE_QOS = ("auto", "sensor_data", "reliable")  # ros/image_qos.py
 IDENTITY_POSE = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
 
 
@@ -111,6 +112,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("image_transport", "raw", "raw: subscribe sensor_msgs/Image on 'image'; "
               "compressed: sensor_msgs/CompressedImage on '<image>/compressed'.",
               _choice(TRANSPORTS)),
+    ParamSpec("image_qos", "auto", "QoS of the image and camera_info subscriptions: auto "
+              "(reliable when every publisher offers reliable, else best effort; checked "
+              "again as publishers come and go), sensor_data (best effort) or reliable. "
+              "qos_overrides.<topic>.subscription.* parameters win.", _choice(IMAGE_QOS)),
     ParamSpec("autostart", True, "Configure and activate by itself at start-up (a failure "
               "exits with status 2); false = stay unconfigured for a lifecycle manager.", _bool),
     ParamSpec("relocalize_timeout_s", 5.0, "How long a ~/relocalize request waits for a pose "
@@ -170,6 +175,7 @@ class NodeConfig:
     base_frame: str
     camera_to_base: tuple
     image_transport: str
+    image_qos: str
     autostart: bool
     relocalize_timeout_s: float
     alignment: Similarity
@@ -243,6 +249,7 @@ def parse_config(values: Mapping[str, Any]) -> NodeConfig:
         base_frame=v["base_frame"],
         camera_to_base=v["camera_to_base"],
         image_transport=v["image_transport"],
+        image_qos=v["image_qos"],
         autostart=v["autostart"],
         relocalize_timeout_s=v["relocalize_timeout_s"],
         alignment=alignment,

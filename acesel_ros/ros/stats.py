@@ -97,6 +97,7 @@ class NodeStats:
             ("inference_ms_mean", mean(w.inference_ms)),
             ("last_inliers", str(inliers) if inliers >= 0 else "n/a"),
             ("images_received", str(totals["received"])),
+            ("images_localized", str(totals["processed"])),
             ("poses_published", str(totals["published"])),
             ("dropped_stale", str(dropped_total)),
             ("rejected_input", str(totals["rejected"])),

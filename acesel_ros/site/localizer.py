@@ -30,7 +30,8 @@ import torch
 
 from ..core.encoder import load_encoder, resolve_device
 from ..core.errors import InputError
-from ..core.localizer import LocalizationResult, Localizer, check_image_height, encode_query, query_image
+from ..core.localizer import (LocalizationResult, Localizer, check_image_height, encode_query,
+                              query_image, to_image_pixels)
 from ..core.memory import release_memory
 from ..core.solver import SolverConfig
 from .manifest import check_cell_map, read_site, site_file
@@ -206,6 +207,8 @@ class SiteLocalizer:
         t0 = time.perf_counter()
         position = prior_position(prior) if prior is not None else self._prior
         encoded: dict[int, tuple[torch.Tensor, np.ndarray]] = {}
+        grey_hw: dict[int, tuple[int, int]] = {}  # the query's size at each model height
+        model_hw: dict[str, tuple[int, int]] = {}  # ... at each cell's
         timings = {"encoder_ms": 0.0, "retrieval_ms": 0.0, "cells_ms": 0.0}
 
         def features(height: int):
@@ -213,6 +216,7 @@ class SiteLocalizer:
                 t = time.perf_counter()
                 grey, Ks = query_image(image, K, height)
                 encoded[height] = (self._encode(grey), Ks)
+                grey_hw[height] = grey.shape[:2]
                 timings["encoder_ms"] += 1e3 * (time.perf_counter() - t)
             return encoded[height]
 
@@ -228,6 +232,7 @@ class SiteLocalizer:
                 loc = self.cell(name)
                 if loc is not None:
                     feats, Ks = features(loc.image_height)
+                    model_hw[name] = grey_hw[loc.image_height]
                     r = loc.localize_features(feats, Ks)
                     results.append((name, r))
                     if r.ok and r.inliers >= self.stop_inliers:
@@ -251,12 +256,14 @@ class SiteLocalizer:
             self.by_retrieval += "retrieval" in how
         total = 1e3 * (time.perf_counter() - t0)
         if not results:
-            return SiteResult(False, None, 0, None, total, timings, -1, "", tuple(tried),
-                              "+".join(how))
+            return SiteResult(False, None, 0, None, total, timings, -1, cell="",
+                              cells_tried=tuple(tried), chosen_by="+".join(how))
         cell, best = max(results, key=lambda nr: (nr[1].ok, nr[1].inliers))
         if best.ok:
             with self._lock:
                 self.active_cell = cell
         return SiteResult(best.ok, best.pose, best.inliers, best.covariance, total,
-                          {**best.timings, **timings}, best.head, cell, tuple(tried),
-                          "+".join(how))
+                          {**best.timings, **timings}, best.head,
+                          to_image_pixels(best.inlier_px, image.shape[:2],
+                                          model_hw[cell]),
+                          cell=cell, cells_tried=tuple(tried), chosen_by="+".join(how))
