@@ -28,10 +28,10 @@ def test_profiles_keep_last_and_reliability():
     rel = image_qos.profile(image_qos.QosChoice(True, ""), image_qos.IMAGE_DEPTH)
     assert rel.reliability == ReliabilityPolicy.RELIABLE
     assert rel.history == HistoryPolicy.KEEP_LAST and rel.depth == image_qos.IMAGE_DEPTH
-    be = image_qos.profile(image_qos.QosChoice(False, ""), 2)
-    assert be.reliability == ReliabilityPolicy.BEST_EFFORT and be.depth == 5
-    assert image_qos.describe(rel) == "reliable, keep_last 2"
-    assert image_qos.describe(be) == "best_effort, keep_last 5"
+    be = image_qos.profile(image_qos.QosChoice(False, ""), 7)
+    assert be.reliability == ReliabilityPolicy.BEST_EFFORT and be.depth == 7
+    assert image_qos.describe(rel) == f"reliable, keep_last {image_qos.IMAGE_DEPTH}"
+    assert image_qos.describe(be) == "best_effort, keep_last 7"
 
 
 def test_only_the_overridden_policies_are_declared():

@@ -18,7 +18,7 @@ from acesel_ros.io.pose import pose_to_matrix
 from acesel_ros.io.stamp import stamp_to_ns
 
 from ros_harness import (ROOT, Client, NodeProcess, camera_info_msg, image_msg, node_env,
-                         stamp, unique_namespace)
+                         stamp, unique_namespace, wait_until)
 
 # a random encoder does not localize (metres off), so this needs the shipped one
 needs_encoder = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
@@ -109,3 +109,99 @@ def test_corrupt_map_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and str(bad) in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def _frames_640(scene, folder):
+    """The shared scene's 12 queries and every 5th mapping frame (24 frames), upscaled from
+    320x240 to 640x480 RGB (K scaled), written as an ACE folder for acesel-localize; returns
+    [(name, rgb image, K)]."""
+    import cv2
+
+    from acesel_ros.core.frames import Frame
+    from acesel_ros.core.geometry import scale_intrinsics
+    from acesel_ros.data.ace_layout import write_ace_folder
+
+    src = read_ace_folder(scene, "test") + read_ace_folder(scene, "train")[::5]
+    out, frames = [], []
+    for i, f in enumerate(src[:24]):
+        img = f.load_image()
+        h, w = img.shape[:2]
+        big = cv2.resize(img, (2 * w, 2 * h), interpolation=cv2.INTER_LINEAR)
+        if big.ndim == 2:  # the generated rooms are grey; a colour camera sends rgb8
+            big = cv2.cvtColor(big, cv2.COLOR_GRAY2RGB)
+        K = scale_intrinsics(f.K, 2.0)
+        name = f"q{i:03d}"
+        out.append((name, big, K))
+        frames.append(Frame(name, K, f.pose, lambda big=big: big))
+    write_ace_folder(frames, folder)
+    return out
+
+
+@needs_encoder
+def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map, mapped_scene,
+                                                                       tmp_path):
+    """A camera driver's stream as robots run it: 640x480 rgb8 from a reliable publisher
+    (ROS's default publisher QoS), each frame sent once at 5 Hz. The node (image_qos auto)
+    must receive at least 95 % of them and publish, for every frame acesel-localize
+    localizes with the same map, the same pose."""
+    import csv
+
+    from acesel_ros.core.geometry import quat_to_rotmat
+
+    from mapped_scene import run_cli
+
+    map_path, encoder, _ = scene_map
+    frames = _frames_640(mapped_scene.scene, tmp_path / "q640")
+    csv_path = tmp_path / "cli.csv"
+    r = run_cli("localize", "--map", map_path, "--encoder", encoder, tmp_path / "q640",
+                "--output", csv_path)
+    assert r.returncode == 0, r.stderr
+    with open(csv_path) as f:
+        cli = {row["name"]: row for row in csv.DictReader(f) if row["ok"] == "1"}
+    assert len(cli) >= len(frames) // 2, (len(cli), r.stdout)
+
+    ns = unique_namespace()
+    proc = _node(tmp_path, ns, f"map_path:={map_path}", f"encoder_path:={encoder}",
+                 "max_rate_hz:=0.0", "device:=cpu")
+    client = None
+    try:
+        assert proc.wait_log("ready:", 90), proc.log
+        client = Client(ns, reliable=True)
+        assert client.wait_subscribers(15), proc.log
+        assert proc.wait_log("now subscribed reliable", 10), proc.log  # auto follows us
+        time.sleep(1.5)  # camera_info's subscription follows within a second too
+        sent = {}
+        t_next = time.monotonic()
+        for i, (name, img, K) in enumerate(frames):
+            t = stamp(7000 + i)
+            sent[stamp_to_ns(t)] = name
+            info = camera_info_msg(K, img.shape[1], img.shape[0], d=[0.0] * 5)
+            info.header.stamp = t
+            client.info_pub.publish(info)
+            client.image_pub.publish(image_msg(img, "rgb8", t))
+            t_next += 0.2
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        want = {s for s, n in sent.items() if n in cli}
+        wait_until(lambda: want <= set(client.stamps_ns()), 20)
+        time.sleep(1.5)  # a diagnostics period, for the counters
+        with client.lock:
+            poses = {stamp_to_ns(m.header.stamp): m for m in client.poses}
+            diag = {kv.key: kv.value for kv in client.diagnostics[-1].values}
+        assert int(diag["images_received"]) >= 0.95 * len(frames), (diag, proc.log)
+        assert diag["image_qos"].startswith("reliable"), diag
+        missing = sorted(sent[s] for s in want - set(poses))
+        assert not missing, (missing, diag, proc.log)
+        extra = sorted(sent[s] for s in set(poses) - want)
+        assert not extra, f"the node localized frames the CLI did not: {extra}"
+        for s, m in poses.items():
+            row = cli[sent[s]]
+            q = [float(row[k]) for k in ("qw", "qx", "qy", "qz")]
+            t = np.array([float(row[k]) for k in ("tx", "ty", "tz")])
+            p, o = m.pose.position, m.pose.orientation
+            assert np.abs(np.array([p.x, p.y, p.z]) - t).max() < 1e-6, (sent[s], p, t)
+            dR = quat_to_rotmat((o.w, o.x, o.y, o.z)).T @ quat_to_rotmat(q)
+            assert np.abs(dR - np.eye(3)).max() < 1e-6, (sent[s], o, q)
+    finally:
+        if client is not None:
+            client.close()
+        proc.stop()

@@ -25,7 +25,7 @@ def _qos(client, key="image_qos", timeout=8.0, want=""):
 def test_auto_subscribes_reliable_to_a_reliable_publisher(tmp_path):
     with running(tmp_path, reliable=True) as (proc, client):
         got = _qos(client, want="reliable")
-        assert got.startswith("reliable, keep_last 2 (auto: 1 publisher, all reliable)"), got
+        assert got.startswith("reliable, keep_last 10 (auto: 1 publisher, all reliable)"), got
         assert _qos(client, "camera_info_qos", want="reliable").startswith("reliable"), \
             last_diag_values(client)
         assert proc.wait_log("now subscribed reliable", 5), proc.log
@@ -41,7 +41,7 @@ def test_auto_stays_best_effort_for_a_best_effort_publisher(tmp_path):
         assert wait_until(lambda: "image_qos" in last_diag_values(client), 5)
         assert proc.wait_log("ready:", 1)
         ready = next(ln for ln in proc.lines if "ready:" in ln)
-        assert "QoS image best_effort, keep_last 5 (auto: no publisher yet)" in ready, ready
+        assert "QoS image best_effort, keep_last 10 (auto: no publisher yet)" in ready, ready
         wait_until(lambda: "1 best effort" in last_diag_values(client)["image_qos"], 3)
         got = last_diag_values(client)["image_qos"]
         assert got.startswith("best_effort") and "now subscribed" not in proc.log, got
@@ -49,14 +49,14 @@ def test_auto_stays_best_effort_for_a_best_effort_publisher(tmp_path):
 
 def test_fixed_reliable_and_a_qos_override_that_wins(tmp_path):
     with running(tmp_path, {"image_qos": "reliable"}, reliable=True) as (proc, client):
-        assert _qos(client, want="reliable").startswith("reliable, keep_last 2 (image_qos "
+        assert _qos(client, want="reliable").startswith("reliable, keep_last 10 (image_qos "
                                                         "reliable)")
     # the override: best effort although image_qos says reliable (the node's topic is
     # namespaced, so the parameter names the resolved topic)
     with running(tmp_path, {"image_qos": "reliable"}, reliable=True,
                  override="best_effort") as (proc, client):
         got = _qos(client, want="best_effort")
-        assert got == "best_effort, keep_last 5 (qos_overrides)", got
+        assert got == "best_effort, keep_last 10 (qos_overrides)", got
         assert _qos(client, "camera_info_qos", want="reliable").startswith("reliable")
 
 

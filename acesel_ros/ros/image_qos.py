@@ -1,7 +1,7 @@
 """The QoS of the node's input subscriptions (`image`, `camera_info`), by the parameter
 `image_qos`:
 
-- `sensor_data`: best effort, keep last 5 (rclpy's qos_profile_sensor_data);
+- `sensor_data`: best effort (as rclpy's qos_profile_sensor_data, keep last IMAGE_DEPTH);
 - `reliable`: reliable, keep last IMAGE_DEPTH (images) / INFO_DEPTH (camera_info);
 - `auto` (the default): reliable when every publisher on the topic offers reliable, best
   effort otherwise, or while there is no publisher yet (a best-effort subscription matches
@@ -27,8 +27,11 @@ from rclpy.qos import (HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPoli
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 MODES = ("auto", "sensor_data", "reliable")
-IMAGE_DEPTH = 2  # reliable images: the newest plus one arriving while the callback runs
-INFO_DEPTH = 5
+# keep last 10 (the default publisher's depth) on both inputs: the executor takes samples in
+# bursts on two busy cores, and a reader history of 2 lost a quarter of a reliable 15 Hz
+# 640x480 stream (docs/ros_node.md, "Transport")
+IMAGE_DEPTH = 10
+INFO_DEPTH = 10
 OVERRIDABLE = (QoSPolicyKind.RELIABILITY, QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH)
 
 
@@ -61,12 +64,11 @@ def choose(mode: str, offered_reliable: Iterable[bool]) -> QosChoice:
 
 
 def profile(choice: QosChoice, depth: int) -> QoSProfile:
-    """The subscription profile for a choice: reliable keep-last `depth`, or sensor data."""
-    if not choice.reliable:
-        return QoSProfile(**{k: getattr(qos_profile_sensor_data, k)
-                             for k in ("history", "depth", "reliability", "durability")})
+    """The subscription profile for a choice: keep last `depth`, reliable or best effort (the
+    rest as sensor data's)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
+                      reliability=(ReliabilityPolicy.RELIABLE if choice.reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
                       durability=qos_profile_sensor_data.durability)
 
 
