@@ -98,7 +98,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
+        (f"share/{PACKAGE}/config", ["config/localizer.yaml", "config/fastdds_shm.xml"]),
         (f"share/{PACKAGE}/launch", ["launch/localizer.launch.py"]),
     ],
     install_requires=REQUIRES,

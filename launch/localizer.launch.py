@@ -11,6 +11,11 @@ Arguments:
   map_path     overrides the file's map_path when not empty
   autostart    overrides the file's autostart when not empty ("false" for a lifecycle manager)
   image, camera_info   what the node's `image` and `camera_info` are remapped to
+  fastdds_profile      a Fast DDS XML profile for the node's process (FASTRTPS_DEFAULT_PROFILES_FILE);
+                       "shm" = the installed config/fastdds_shm.xml (32 MB shared-memory
+                       segment); default: none
+  fastdds_transports   FASTDDS_BUILTIN_TRANSPORTS for the node, e.g. LARGE_DATA; default: none
+  (the camera driver needs the same setting: docs/ros_node.md, "Transport")
 
 The params file is read here rather than handed to the node: its `localizer:` entry would match
 only a node in the root namespace, so entries `/**`, `localizer`, `/localizer` and the node's
@@ -25,6 +30,26 @@ PACKAGE = "acesel_ros"
 EXECUTABLE = "localizer"
 NODE_NAME = "localizer"
 DEFAULT_PARAMS = os.path.join("config", "localizer.yaml")  # under the package's share dir
+SHM_PROFILE = os.path.join("config", "fastdds_shm.xml")  # ditto
+TRANSPORTS = ("", "DEFAULT", "UDPv4", "SHM", "LARGE_DATA", "NONE")
+
+
+def dds_env(share: str, profile: str = "", transports: str = "") -> dict:
+    """The node process's Fast DDS environment for the launch arguments fastdds_profile
+    ("shm": the shipped profile, or a file) and fastdds_transports. Raises ValueError on an
+    unknown transport set or a profile file that does not exist."""
+    env = {}
+    if profile:
+        path = os.path.join(share, SHM_PROFILE) if profile == "shm" else profile
+        if not os.path.isfile(path):
+            raise ValueError(f"fastdds_profile: {path}: no such file")
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    if transports:
+        if transports not in TRANSPORTS:
+            raise ValueError(f"fastdds_transports must be one of {', '.join(TRANSPORTS[1:])}, "
+                             f"got {transports!r}")
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = transports
+    return env
 
 
 def node_parameters(params_file: str, namespace: str = "", map_path: str = "",
@@ -60,7 +85,8 @@ def generate_launch_description():
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
-    default_params = os.path.join(get_package_share_directory(PACKAGE), DEFAULT_PARAMS)
+    share = get_package_share_directory(PACKAGE)
+    default_params = os.path.join(share, DEFAULT_PARAMS)
     args = [
         DeclareLaunchArgument("namespace", default_value="",
                               description="namespace of the localizer node"),
@@ -74,6 +100,12 @@ def generate_launch_description():
                               description="image topic the node subscribes"),
         DeclareLaunchArgument("camera_info", default_value="camera_info",
                               description="camera_info topic the node subscribes"),
+        DeclareLaunchArgument("fastdds_profile", default_value="",
+                              description="Fast DDS XML profile for the node ('shm': the "
+                              "shipped large shared-memory one); empty = none"),
+        DeclareLaunchArgument("fastdds_transports", default_value="",
+                              description="FASTDDS_BUILTIN_TRANSPORTS for the node, e.g. "
+                              "LARGE_DATA; empty = Fast DDS's default"),
     ]
 
     def make_node(context):
@@ -82,8 +114,10 @@ def generate_launch_description():
         namespace = value("namespace")
         params = node_parameters(value("params_file"), namespace, value("map_path"),
                                  value("autostart"))
+        env = dds_env(share, value("fastdds_profile"), value("fastdds_transports"))
         return [Node(package=PACKAGE, executable=EXECUTABLE, name=NODE_NAME,
                      namespace=namespace, parameters=[params], output="screen",
+                     additional_env=env,
                      remappings=[("image", value("image")),
                                  ("camera_info", value("camera_info"))])]
 

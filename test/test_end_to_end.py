@@ -107,3 +107,41 @@ def test_map_set_overrides_the_preset(tmp_path, capsys):
         err = capsys.readouterr().err
         assert f"--set '{item}'" in err and len(err.strip().splitlines()) == 1, err
         assert not bad.exists()
+
+
+def _skewed_copy(scene, out, split, n=None):
+    """`scene/split` (its first n frames) rewritten with each K as a decomposed projection
+    matrix leaves it: six decimals and a 0.000190 px skew."""
+    from acesel_ros.core.frames import Frame
+    from acesel_ros.data.ace_layout import write_ace_folder
+    frames = read_ace_folder(scene, split)[:n]
+    folder = write_ace_folder([Frame(f.name, f.K, f.pose, f.load_image) for f in frames],
+                              out, split)
+    for f in frames:
+        K = np.array(f.K, dtype=np.float64)
+        K[0, 1] = 0.000190
+        (folder / "calibration" / f"{f.name}.txt").write_text(
+            "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in K))
+    return folder
+
+
+@SHARED_MAP
+def test_a_sub_pixel_skew_maps_and_localizes_as_without_it(mapped_scene, tmp_path):
+    scene = mapped_scene.scene
+    skewed = tmp_path / "skewed"
+    _skewed_copy(scene, skewed, "train", 12)
+    test_folder = _skewed_copy(scene, skewed, "test")
+    r = cli("map", skewed, "--output", tmp_path / "skewed.acesel", *TINY_FLAGS,
+            "--set", "max_iterations=100", "--quiet")
+    assert r.returncode == 0, r.stderr
+    plain, bent = tmp_path / "plain.csv", tmp_path / "bent.csv"
+    for folder, out in ((scene / "test", plain), (test_folder, bent)):
+        r = cli("localize", "--map", mapped_scene.map_path, folder, "--output", out, "--quiet")
+        assert r.returncode == 0, r.stderr
+    a, b = list(csv.reader(open(plain))), list(csv.reader(open(bent)))
+    assert sum(row[1] == "1" for row in a[1:]) >= 6
+    for ra, rb in zip(a[1:], b[1:]):  # K written with six decimals: the same poses to 1e-4
+        assert ra[:2] == rb[:2]
+        if ra[1] == "1":
+            assert np.allclose([float(v) for v in ra[2:9]], [float(v) for v in rb[2:9]],
+                               atol=1e-3), (ra, rb)

@@ -148,3 +148,13 @@ def test_ros1_field_spelling():
                           roi=SimpleNamespace(width=0, height=0))
     assert camera_model_from_msg(msg).K[1, 1] == 510
     assert camera_model_from_msg(msg, rectified=True).K[1, 1] == 410
+
+
+def test_camera_info_numerically_zero_skew_is_zeroed_and_a_real_one_refused():
+    m = camera_model_from_fields([925.54564, 0.000190, 199.4, 0, 922.1, 148.7, 0, 0, 1],
+                                 [0] * 5, "plumb_bob", 400, 300)
+    assert m.K[0, 1] == 0.0 and m.K[0, 0] == 925.54564
+    with pytest.raises(DecodeError, match=r"camera_info k: skew K\[0\]\[1\] is 2 px; only a "
+                       r"numerically zero skew \(\|skew\| <= 0.01 px"):
+        camera_model_from_fields([500, 2.0, 320, 0, 500, 240, 0, 0, 1], [], "plumb_bob",
+                                 640, 480)

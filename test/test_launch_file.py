@@ -49,7 +49,8 @@ def test_compiles(tmp_path):
 def test_setup_installs_launch_file_and_config(setup_kwargs):
     files = {dest: srcs for dest, srcs in setup_kwargs["data_files"]}
     assert files["share/acesel_ros/launch"] == ["launch/localizer.launch.py"]
-    assert files["share/acesel_ros/config"] == ["config/localizer.yaml"]
+    assert files["share/acesel_ros/config"] == ["config/localizer.yaml",
+                                                "config/fastdds_shm.xml"]
     for srcs in files.values():
         for src in srcs:
             assert (ROOT / src).is_file(), src
@@ -120,7 +121,8 @@ def test_generated_description_wires_arguments_into_the_node(monkeypatch, tmp_pa
     declared = {a.args[0]: a.kwargs["default_value"] for a in actions[:-1]}
     assert declared == {"namespace": "", "params_file": str(share / "config/localizer.yaml"),
                         "map_path": "", "autostart": "", "image": "image",
-                        "camera_info": "camera_info"}
+                        "camera_info": "camera_info", "fastdds_profile": "",
+                        "fastdds_transports": ""}
     make_node = actions[-1].kwargs["function"]
     context = dict(declared, namespace="robot1", map_path="/maps/m.acesel",
                    image="/cam/image_raw")
@@ -130,3 +132,13 @@ def test_generated_description_wires_arguments_into_the_node(monkeypatch, tmp_pa
         "acesel_ros", "localizer", "localizer", "robot1")
     assert kw["parameters"] == [dict(defaults(), map_path="/maps/m.acesel")]
     assert kw["remappings"] == [("image", "/cam/image_raw"), ("camera_info", "camera_info")]
+    assert kw["additional_env"] == {}
+    (share / "config" / "fastdds_shm.xml").write_text("<profiles/>")
+    (node,) = make_node(dict(context, fastdds_profile="shm", fastdds_transports="LARGE_DATA"))
+    assert node.kwargs["additional_env"] == {
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(share / "config" / "fastdds_shm.xml"),
+        "FASTDDS_BUILTIN_TRANSPORTS": "LARGE_DATA"}
+    for bad, says in ((dict(fastdds_profile="/no/such.xml"), "/no/such.xml: no such file"),
+                      (dict(fastdds_transports="TCP"), "fastdds_transports must be one of")):
+        with pytest.raises(ValueError, match=says):
+            make_node(dict(context, **bad))

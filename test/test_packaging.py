@@ -359,7 +359,7 @@ def test_params_file_defaults():
     assert params == {
         "map_path": "", "encoder_path": "", "map_frame": "map", "min_inliers": 100,
         "device": "auto", "max_rate_hz": 5.0, "publish_initialpose": False,
-        "image_height": 0, "image_transport": "raw", "base_frame": "",
+        "image_height": 0, "image_transport": "raw", "image_qos": "auto", "base_frame": "",
         "camera_to_base": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
         "autostart": True, "relocalize_timeout_s": 5.0,
         "map_alignment": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], "map_alignment_scale": 1.0,

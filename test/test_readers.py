@@ -452,3 +452,37 @@ def test_read_frames_picks_reader(tmp_path):
     (tmp_path / "B" / "sparse" / "0" / "images.bin").write_bytes(b"\0")
     with pytest.raises(InputError, match=r"sparse/0/cameras\.bin: file ends inside the cameras count"):
         read_frames(tmp_path / "B")
+
+
+def _decomposed_K() -> np.ndarray:
+    """K from decomposing a projection matrix, with the sub-pixel skew such K keep (the first
+    row of a real multi-view dataset's K: 925.545640 0.000190 199.425402)."""
+    import cv2
+    K = np.array([[925.54564, 0.0, 199.425402], [0.0, 922.1, 148.7], [0.0, 0.0, 1.0]])
+    R = cv2.Rodrigues(np.array([0.1, -0.2, 0.05]))[0]
+    P = K @ np.hstack([R, np.array([[0.3], [-0.1], [2.0]])])
+    K_dec = cv2.decomposeProjectionMatrix(P)[0]
+    K_dec = K_dec / K_dec[2, 2]
+    K_dec[0, 1] = 0.000190  # as the dataset's file has it, six decimals
+    return K_dec
+
+
+def test_a_decomposed_K_with_a_numerically_zero_skew_is_read_as_skew_free(tmp_path):
+    folder, _ = make_ace(tmp_path / "d", n=3, calib="K")
+    K = _decomposed_K()
+    lines = [" ".join(f"{v:.6f}" for v in row) for row in K]
+    assert lines[0] == "925.545640 0.000190 199.425402"
+    (folder / "calibration" / "a1.txt").write_text("\n".join(lines) + "\n")
+    got = {fr.name: fr.K for fr in read_ace_folder(folder)}["a1"]
+    assert got[0, 1] == 0.0 and got[1, 0] == 0.0
+    np.testing.assert_allclose(got[[0, 0, 1, 1], [0, 2, 1, 2]], [925.54564, 199.425402,
+                                                                   922.1, 148.7], atol=1e-5)
+
+
+def test_a_real_skew_is_refused_with_its_value_and_the_tolerance(tmp_path):
+    folder, _ = make_ace(tmp_path / "d", n=3, calib="K")
+    write_txt(folder / "calibration" / "a1.txt", [[500, 0.5, 24], [0, 500, 16], [0, 0, 1]])
+    with pytest.raises(InputError) as ei:
+        read_ace_folder(folder)
+    msg = str(ei.value)
+    assert "a1.txt" in msg and "0.5 px" in msg and "0.01 px" in msg and "\n" not in msg

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
+
 
 def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
     """True if T is a finite 4x4 rigid transform (orthonormal R, det +1, last row 0 0 0 1)."""
@@ -108,6 +110,26 @@ def scale_intrinsics(K: np.ndarray, sx: float, sy: float | None = None) -> np.nd
     K2[0, 2] = (K2[0, 2] + 0.5) * sx - 0.5
     K2[1, 2] = (K2[1, 2] + 0.5) * sy - 0.5
     return K2
+
+
+# A skew |K[0, 1]| up to this many pixels is numerically zero (what decomposing a projection
+# matrix leaves, e.g. 0.0002 px): it shifts no pixel by more than a hundredth of a pixel per
+# image height and is treated as zero. A larger one is refused (mapping has no skew term).
+SKEW_TOLERANCE_PX = 0.01
+
+
+def skew_free(K: np.ndarray, what: str) -> np.ndarray:
+    """K with a numerically zero skew (and lower-left entries) set to zero; InputError naming
+    `what`, the value and the tolerance for a larger one."""
+    K = np.array(K, dtype=np.float64).reshape(3, 3)
+    for (i, j), name in (((0, 1), "skew K[0][1]"), ((1, 0), "K[1][0]")):
+        v = K[i, j]
+        if np.isfinite(v) and abs(v) > SKEW_TOLERANCE_PX:
+            raise InputError(f"{what}: {name} is {v:g} px; only a numerically zero skew "
+                             f"(|skew| <= {SKEW_TOLERANCE_PX:g} px, treated as 0) is supported")
+        if np.isfinite(v):
+            K[i, j] = 0.0
+    return K
 
 
 def valid_intrinsics(K: np.ndarray) -> bool:

@@ -26,7 +26,7 @@ import numpy as np
 from ..core.atomic import write_bytes_atomic
 from ..core.errors import InputError
 from ..core.frames import Frame
-from ..core.geometry import intrinsics, valid_intrinsics
+from ..core.geometry import intrinsics, skew_free, valid_intrinsics
 from ..io.depth import MILLIMETRES
 from .depth_file import DEPTH_SUFFIXES, read_depth_file
 from .image_file import IMAGE_SUFFIXES, ImageFile
@@ -134,9 +134,9 @@ def read_calibration_file(path: Path, image_path: Path) -> np.ndarray:
         w, h = image_size(image_path)
         return intrinsics(f, f, w / 2.0, h / 2.0)
     if len(vals) == 9:
-        K = np.array(vals, dtype=np.float64).reshape(3, 3)
-        if not valid_intrinsics(K) or K[0, 1] != 0 or K[1, 0] != 0:
-            raise InputError(f"{path}: not a valid 3x3 K (need finite fx, fy > 0, zero skew, last row "
+        K = skew_free(np.array(vals, dtype=np.float64).reshape(3, 3), str(path))
+        if not valid_intrinsics(K):
+            raise InputError(f"{path}: not a valid 3x3 K (need finite fx, fy > 0, last row "
                              f"0 0 1)")
         return K
     raise InputError(f"{path}: calibration must be one focal length or a 3x3 K (9 numbers), found "

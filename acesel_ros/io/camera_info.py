@@ -20,6 +20,8 @@ from typing import Optional
 
 import numpy as np
 
+from ..core.errors import InputError
+from ..core.geometry import skew_free
 from .errors import DecodeError
 from .undistort import Undistorter
 
@@ -82,6 +84,10 @@ def _projection_camera(p) -> Optional[np.ndarray]:
     K = P.reshape(3, 4)[:, :3].copy()
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
         return None
+    try:
+        K = skew_free(K, "camera_info p")
+    except InputError as exc:
+        raise DecodeError(str(exc)) from None
     return K
 
 
@@ -97,7 +103,10 @@ def _pinhole(k) -> np.ndarray:
                           "positive (uncalibrated camera?)")
     if not np.allclose(K[2], [0.0, 0.0, 1.0]):
         raise DecodeError(f"camera_info k last row is {K[2].tolist()}, expected [0, 0, 1]")
-    return K
+    try:
+        return skew_free(K, "camera_info k")
+    except InputError as exc:
+        raise DecodeError(str(exc)) from None
 
 
 def _distortion(d, model: str) -> np.ndarray:

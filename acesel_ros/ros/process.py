@@ -56,7 +56,11 @@ def run(make_node: NodeFactory, argv=None) -> int:
     except Exception as exc:  # noqa: BLE001 - malformed --ros-args
         return _error(str(exc))
     if user_args and user_args[0] in ("-h", "--help"):
-        print(USAGE)
+        try:
+            print(USAGE, flush=True)
+        except BrokenPipeError:  # `--help | head`: the reader left, nothing more to say
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
         return 0
     if user_args:
         return _error(f"unexpected arguments {' '.join(user_args)} "

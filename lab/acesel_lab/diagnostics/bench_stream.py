@@ -129,6 +129,7 @@ class Receiver:
         self.lock = threading.Lock()
         self.poses: list[tuple[float, float]] = []  # (stamp, received), wall clock
         self.diag: dict = {}
+        self.history: list[tuple[float, dict]] = []  # (wall time, the node's values)
         self.node.create_subscription(PoseStamped, f"{ns}/pose", self._on_pose, 100)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -150,9 +151,10 @@ class Receiver:
     def _on_diag(self, msg):
         for st in msg.status:
             if st.name.startswith(self.ns.strip("/") + "/"):
+                values = {kv.key: kv.value for kv in st.values}
                 with self.lock:
-                    self.diag = {kv.key: kv.value for kv in st.values}
-                    self.diag["_at"] = time.monotonic()
+                    self.diag = dict(values, _at=time.monotonic())
+                    self.history.append((time.time(), values))
 
     def totals(self, wait_fresh: float = 2.5) -> dict:
         """The node's diagnostics, waiting for one newer than now."""
@@ -165,6 +167,18 @@ class Receiver:
             time.sleep(0.05)
         with self.lock:
             return dict(self.diag)
+
+    def count_at(self, key: str, t: float):
+        """The node's counter `key` at wall time t, interpolated between the diagnostics
+        (1 Hz) around it; None without one before and one after."""
+        with self.lock:
+            hist = [(at, int(v[key])) for at, v in self.history if key in v]
+        before = [h for h in hist if h[0] <= t]
+        after = [h for h in hist if h[0] > t]
+        if not before or not after:
+            return None
+        (t0, c0), (t1, c1) = before[-1], after[0]
+        return c0 + (c1 - c0) * (t - t0) / (t1 - t0)
 
     def close(self):
         self.ex.shutdown(timeout_sec=1.0)
@@ -224,19 +238,23 @@ def pct(xs, q):
 
 
 def measure(a, row, domain, ns, rx: Receiver | None, pub_env, tmp: Path) -> dict:
-    before = rx.totals() if rx else {}
+    started = time.time()
     with BackgroundLoad(row["load"]):
         pub = publish(a, row, domain, ns, pub_env, tmp / "pub.json")
     time.sleep(1.5)  # the last frames' poses
     after = rx.totals() if rx else {}
+    # the node's counters when the counted frames began (the publisher's warm-up frames,
+    # while image_qos auto follows the new publisher, are not counted)
+    t_first = (pub["first_stamp"] or 0.0) - 0.5 / row["rate"]
 
     def delta(key):
         try:
-            return int(after[key]) - int(before.get(key, 0))
+            at_start = rx.count_at(key, t_first)
+            return None if at_start is None else int(round(int(after[key]) - at_start))
         except (KeyError, ValueError):
             return None
 
-    result = dict(row, **{k: pub[k] for k in ("sent", "achieved_hz", "publish_ms_p50",
+    result = dict(row, started=round(started, 1), ended=round(time.time(), 1), **{k: pub[k] for k in ("sent", "achieved_hz", "publish_ms_p50",
                                               "publish_ms_p95", "publish_ms_max", "bytes",
                                               "seconds")})
     if rx is not None:
