@@ -4,8 +4,9 @@ the fixed CPU schedule the older experiments and benchmarks compare against.
 `cpu_long` (`cpu` with 3x the buffer, 1.2 M features, and 3x the iterations, 2700) was a preset
 of `acesel-map` until `auto` became its default: `cpu_wide`, the same schedule with the paper's
 512-wide head, is more accurate, and `budget` is faster and, with depth, more accurate too
-(docs/benchmarks.md, "Encoder and mapping budget", "The default: `auto`"). It stays here as the
-reference schedule of the lab's caches and curves.
+(docs/experiments.md, "Fixed schedules: buffer, iterations and head width"; docs/benchmarks.md,
+"The default: `budget` on every input"). It stays here as the reference schedule of the lab's
+caches and curves.
 """
 from __future__ import annotations
 
