@@ -198,6 +198,39 @@ def test_acesel_map_minutes_records_its_budget_and_sizes_fill_and_head_to_it(tmp
     assert summary["buffer"] >= 8 * 100
     assert summary["heads"][0]["iterations"] != 1500 and summary["heads"][0]["iterations"] > 10
     assert json.dumps(summary)  # plain JSON
+    assert summary["threads"] == torch.get_num_threads() and summary["seed"] == 0
+
+
+def test_a_budget_map_says_how_to_make_it_again_and_that_schedule_repeats_exactly(tmp_path,
+                                                                                capsys):
+    """A budget map's printed fixed schedule trains the same buffer and iterations, and two
+    maps on it (same seed, same threads) are identical tensor for tensor."""
+    import shlex
+
+    from acesel_ros.cli.map import main as map_main
+    from acesel_ros.core.mapcheck import check_map
+    from acesel_lab.scenes.synthetic import generate_scene
+
+    scene = generate_scene(tmp_path / "s", seed=4, n_train=6, n_test=1, height=120)
+    common = [str(scene), *TINY_FLAGS, "--quiet", "--seed", "3", "--sampling", "random",
+              "--set", "buffer_size=20000", "--set", "whiten_dims=32"]
+    assert map_main([*common, "--output", str(tmp_path / "b.acesel"), "--minutes", "0.3"]) == 0
+    said = capsys.readouterr().out
+    line = next(ln for ln in said.splitlines() if ln.startswith("the budget reached"))
+    flags = shlex.split(line.split("threads): ", 1)[1])
+    budget = check_map(tmp_path / "b.acesel").metadata["summary"]
+    maps = []
+    for name in ("f1.acesel", "f2.acesel"):
+        assert map_main([*common, "--output", str(tmp_path / name), *flags]) == 0
+        maps.append(check_map(tmp_path / name))
+    fixed = maps[0].metadata["summary"]
+    assert "fixed_schedule" not in fixed and fixed["budget_s"] is None
+    assert fixed["heads"][0]["iterations"] == budget["heads"][0]["iterations"]
+    assert fixed["buffer"] == budget["buffer"]
+    a, b = maps[0].tensors, maps[1].tensors
+    assert a.keys() == b.keys() and len(a) > 3
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
 
 
 def test_fill_stops_at_its_share_of_the_time_or_when_the_head_would_lack_epochs():

@@ -94,10 +94,14 @@ def _main(argv) -> int:
     ok = np.array([r["ok"] for r in rows])
     png = out.with_suffix(".png")
     plots.trajectory(gt, est, ok, png, title=f"{Path(args.folder).name}: ground truth vs estimate")
+    errors_png = out.with_name(out.stem + "_errors.png")
+    plots.per_frame_errors([f.name for f in frames], np.array([e[0] for e in errs]),
+                           np.array([e[1] for e in errs]), errors_png,
+                           title=f"{Path(args.folder).name}: per-frame errors")
     print(table(summary))
     if site_line(loc, rows):
         print(site_line(loc, rows))
-    print(f"per-frame CSV: {out}; trajectory: {png}")
+    print(f"per-frame CSV: {out}; per-frame errors: {errors_png}; trajectory: {png}")
     return 0
 
 

@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _main(argv) -> int:
+    from ..core.schedule_record import fixed_schedule_flags
     from ..core.trainer import train_map
 
     args = build_parser().parse_args(argv)
@@ -81,6 +82,10 @@ def _main(argv) -> int:
           f"(attention {t['attention']:.0f}, buffer {t['buffer']:.0f}, heads {t['heads']:.0f}"
           f"{', memory ' + format(t['memory'], '.0f') if s['memory_rows'] else ''}); "
           f"plots in {plots}")
+    if s.get("fixed_schedule"):
+        print(f"the budget reached: to make a map of this size again, reproducibly (seed "
+              f"{s['seed']}, {s['threads']} torch threads): --preset {name} "
+              f"{fixed_schedule_flags(s['fixed_schedule'])}")
     return 0
 
 

@@ -1,5 +1,5 @@
 """PNG plots people look at: training curves, sampled-feature overlays (and which mapping
-images they show), trajectories. All written atomically (temp file + rename), with
+images they show), trajectories, per-frame errors. All written atomically (temp file + rename), with
 matplotlib's Agg backend."""
 from __future__ import annotations
 
@@ -107,6 +107,34 @@ def trajectory(gt: np.ndarray, est: np.ndarray, ok: np.ndarray, path, title: str
         a.set(title=lab, aspect="equal")
         a.legend()
     fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def per_frame_errors(names: list[str], rot_deg: np.ndarray, trans_m: np.ndarray, path,
+                     bounds=((5.0, 5.0), (10.0, 5.0)), title: str = "") -> None:
+    """Each frame's translation (cm) and rotation (deg) error as bars on a log scale, the
+    accuracy bounds (cm, deg) as lines; a frame that was not localized is a grey bar at the
+    top, marked "x"."""
+    plt = _plt()
+    n = len(names)
+    fig, ax = plt.subplots(2, 1, figsize=(max(8, 0.22 * n), 5.5), sharex=True)
+    x = np.arange(n)
+    for a, vals, unit, k in ((ax[0], 100 * np.asarray(trans_m, float), "cm", 0),
+                             (ax[1], np.asarray(rot_deg, float), "deg", 1)):
+        ok = np.isfinite(vals)
+        top = max(float(np.nanmax(vals)) if ok.any() else 1.0, max(b[k] for b in bounds)) * 3
+        a.bar(x[ok], np.maximum(vals[ok], 1e-3), color="tab:blue")
+        a.bar(x[~ok], top, color="lightgrey")
+        for i in x[~ok]:
+            a.text(i, top, "x", ha="center", va="bottom", fontsize=7)
+        for b, style in zip(bounds, ("--", ":")):
+            a.axhline(b[k], color="tab:red", ls=style, lw=1, label=f"{b[0]:g} cm / {b[1]:g} deg")
+        a.set(yscale="log", ylabel=f"error ({unit})")
+        a.legend(fontsize=7, loc="upper right")
+    ax[1].set_xticks(x, names, rotation=90, fontsize=6)
+    fig.suptitle(title or "per-frame errors (grey: not localized)")
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)

@@ -33,6 +33,7 @@ from .maplayout import attention_tensors, head_tensors
 from .memory_build import scene_memory
 from .pose_depth import recover_depth
 from .prepared import PreparedFrame, backproject, prepare, w2c_of
+from .schedule_record import fixed_schedule
 from .whitening import Whitening, fit_whitening, fold_into_linear
 
 
@@ -366,6 +367,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
                          "head": built.head_rows}
     summary = {
         "frames": len(prepared), "with_depth": bool(has_depth), "buffer": int(len(buf)),
+        "threads": torch.get_num_threads(), "seed": config.seed,
         "pose_depth": recovered.summary() if recovered else None,
         "budget_s": round(60.0 * config.minutes, 1) if config.minutes > 0 else None,
         "memory_rows": memory.rows if memory else 0,
@@ -376,6 +378,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
                                         "heads": round(t_mem - t_head, 1),
                                         "memory": round(clock() - t_mem, 1),
                                         "total": round(clock() - t0, 1)}}
+    if config.minutes > 0:  # what the budget reached, as a schedule that makes it again
+        summary["fixed_schedule"] = fixed_schedule(summary, config)
     meta = {"format": MAP_FORMAT, "encoder_sha256": enc_sha, "encoder_arch": encoder.arch,
             "image_height": config.image_height, "head_width": config.head_width,
             "head_blocks": config.head_blocks, "num_heads": k,

@@ -1,10 +1,10 @@
 """acesel-demo: the main job on an embedded default, end to end, on the CPU.
 
 Generates a textured synthetic room (textures held out from encoder pretraining), maps it
-with the quick `cpu` preset (acesel-map defaults to `auto`, a name for `budget`, with and
-without depth) and the paper's attention+edge
-sampling, localizes its query images with the shipped encoder, prints the accuracy table and
-writes the plots.
+with the product's default preset (`auto`, which is `budget`: a wall-clock budget, here
+DEMO_MINUTES instead of the default's 5.5 so that set-up and demo take about five minutes on
+2 cores) and the paper's attention+edge sampling, localizes its query images with the shipped
+encoder, prints the accuracy table and says which plots to look at.
 Nothing is downloaded; no GPU is needed.
 """
 from __future__ import annotations
@@ -15,8 +15,11 @@ import time
 from pathlib import Path
 
 from acesel_ros.cli.common import run_main
-from acesel_ros.core.config import QUICK_PRESET
+from acesel_ros.core.config import DEFAULT_PRESET
 from acesel_ros.core.atomic import atomic_dir
+
+
+DEMO_MINUTES = 2.5
 
 
 def build_parser():
@@ -26,7 +29,9 @@ def build_parser():
     p.add_argument("--train", type=int, default=120, help="mapping images")
     p.add_argument("--test", type=int, default=30, help="query images")
     p.add_argument("--height", type=int, default=480, help="rendered image height (4:3)")
-    p.add_argument("--preset", default=QUICK_PRESET)
+    p.add_argument("--preset", default=DEFAULT_PRESET)
+    p.add_argument("--minutes", type=float, default=DEMO_MINUTES,
+                   help=f"the mapping budget in minutes (default {DEMO_MINUTES:g})")
     p.add_argument("--sampling", default="attention_edge")
     return p
 
@@ -48,14 +53,22 @@ def _main(argv) -> int:
     else:
         print(f"[1/3] reusing the scene in {scene}")
     map_path = out / "scene.acesel"
-    print(f"[2/3] mapping with preset {args.preset}, sampling {args.sampling} ...")
+    print(f"[2/3] mapping with preset {args.preset}, sampling {args.sampling}, a budget of "
+          f"{args.minutes:g} minutes ...")
     rc = map_cli.main([str(scene), "--output", str(map_path), "--preset", args.preset,
-                       "--sampling", args.sampling, "--plots", str(out / "plots")])
+                       "--minutes", str(args.minutes), "--sampling", args.sampling,
+                       "--plots", str(out / "plots")])
     if rc:
         return rc
     print("[3/3] localizing the queries ...")
-    rc = evaluate.main([str(scene), "--map", str(map_path), "--output", str(out / "queries_eval.csv")])
-    print(f"demo finished in {time.time() - t0:.0f} s; outputs in {out}/")
+    csv = out / "queries_eval.csv"
+    rc = evaluate.main([str(scene), "--map", str(map_path), "--output", str(csv)])
+    print(f"demo finished in {time.time() - t0:.0f} s; outputs in {out}/. Look at:\n"
+          f"  {csv.with_name(csv.stem + '_errors.png')}  each query's error against the bounds\n"
+          f"  {csv.with_suffix('.png')}  the trajectory: ground truth against the estimates\n"
+          f"  {out / 'plots' / 'sampling_overlay.png'}  the features the map was trained on "
+          f"(attention x edges)\n"
+          f"  {out / 'plots' / 'training_curve.png'}  the training curves")
     return rc
 
 
