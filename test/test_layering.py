@@ -161,3 +161,30 @@ def test_layers_only_look_down():
         assert proc.returncode == 0, proc.stderr[-4000:]
         loaded = set(json.loads(proc.stdout.strip().splitlines()[-1]))
         assert loaded <= allowed, f"{root} imports {sorted(loaded - allowed)} (a layer above it)"
+
+
+def _imported_modules(path: Path, package: str) -> set[str]:
+    """The dotted names every import statement of the module at `path` (in `package`) names,
+    those under `if TYPE_CHECKING:` included."""
+    import ast
+
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package.rsplit(".", node.level - 1)[0] if node.level else ""
+            module = ".".join(p for p in (base, node.module) if p)
+            names |= {module} | {f"{module}.{a.name}" for a in node.names}
+    return names
+
+
+def test_the_node_process_never_imports_the_node():
+    """ros/process.py gets the node class from its caller (ros/localizer_node.py passes itself):
+    it imports nothing of the node's module, not even for type checking."""
+    ros = ROOT / "acesel_ros" / "ros"
+    process = _imported_modules(ros / "process.py", "acesel_ros.ros")
+    assert "acesel_ros.ros.node_config" in process  # the parser sees relative imports
+    assert not {n for n in process if n.startswith("acesel_ros.ros.localizer_node")}, process
+    assert "acesel_ros.ros.process" in _imported_modules(ros / "localizer_node.py",
+                                                         "acesel_ros.ros")

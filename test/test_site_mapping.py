@@ -25,7 +25,7 @@ from acesel_ros.site.cell_task import InputSpec
 from acesel_ros.site.manifest import check_site, read_site
 from acesel_ros.site.mapping import map_site
 from acesel_ros.site.pooled import read_pooled
-from acesel_ros.site.retrieval import GEM_P
+from acesel_ros.site.describe import GEM_P
 from site_scene import CELL_SIZE, FLAGS, OVERLAP, SCHEDULE, corridor_scene
 
 PART = partition_config(cell_size=CELL_SIZE, overlap=OVERLAP)

@@ -13,7 +13,8 @@ from acesel_ros.core import mapfile
 from acesel_ros.core.encoder import CHANNELS, FastEncoder, load_encoder, save_encoder
 from acesel_ros.core.errors import InputError
 from acesel_ros.core.frames import Frame
-from acesel_ros.site import retrieval as R
+from acesel_ros.site import describe as D
+from acesel_ros.site import retrieval_file as F
 from acesel_ros.site.pooled import pooled_path, read_pooled, write_pooled
 
 K = np.array([[60.0, 0, 40], [0, 60, 32], [0, 0, 1]])
@@ -43,32 +44,32 @@ def test_pooled_path_sits_beside_the_map():
 def test_round_trip_and_the_retrieval_from_them_encodes_nothing(setup, tmp_path, monkeypatch):
     frames, enc, encoder, sha = setup
     dev = torch.device("cpu")
-    vectors = R.pool_frames(frames, encoder, dev, HEIGHT)
+    vectors = D.pool_frames(frames, encoder, dev, HEIGHT)
     assert vectors.shape == (12, CHANNELS)
     np.testing.assert_allclose(np.linalg.norm(vectors, axis=1), 1.0, atol=1e-5)
     path = tmp_path / "c000.pooled.safetensors"
-    write_pooled(path, [f.name for f in frames[:7]], vectors[:7], sha, HEIGHT, R.GEM_P)
+    write_pooled(path, [f.name for f in frames[:7]], vectors[:7], sha, HEIGHT, D.GEM_P)
     write_pooled(tmp_path / "c001.pooled.safetensors", [f.name for f in frames[7:]], vectors[7:],
-                 sha, HEIGHT, R.GEM_P)
-    got = read_pooled(path, sha, HEIGHT, R.GEM_P)
+                 sha, HEIGHT, D.GEM_P)
+    got = read_pooled(path, sha, HEIGHT, D.GEM_P)
     assert list(got) == [f"f{i}" for i in range(7)]
     np.testing.assert_array_equal(np.stack(list(got.values())), vectors[:7])
-    got.update(read_pooled(tmp_path / "c001.pooled.safetensors", sha, HEIGHT, R.GEM_P))
+    got.update(read_pooled(tmp_path / "c001.pooled.safetensors", sha, HEIGHT, D.GEM_P))
 
     cells = [["a"]] * 6 + [["b"]] * 6
-    scratch = R.write_retrieval(tmp_path / "scratch", frames, cells, enc, "cpu", HEIGHT)
+    scratch = F.write_retrieval(tmp_path / "scratch", frames, cells, enc, "cpu", HEIGHT)
 
     def no_encoding(*args, **kwargs):
         raise AssertionError("a frame was encoded again")
 
-    monkeypatch.setattr(R, "encode_image", no_encoding)
-    given = R.write_retrieval(tmp_path / "given", frames, cells, enc, "cpu", HEIGHT, pooled=got)
+    monkeypatch.setattr(D, "encode_query", no_encoding)
+    given = F.write_retrieval(tmp_path / "given", frames, cells, enc, "cpu", HEIGHT, pooled=got)
     a, _ = mapfile.load_tensors(scratch)
     b, _ = mapfile.load_tensors(given)
-    for name in (R.DESCRIPTORS, R.MEAN, R.PROJECTION):
+    for name in (F.DESCRIPTORS, F.MEAN, F.PROJECTION):
         np.testing.assert_allclose(b[name].float().numpy(), a[name].float().numpy(), atol=1e-3)
     with pytest.raises(AssertionError, match="encoded again"):  # one frame lacking: encoded
-        R.write_retrieval(tmp_path / "part", frames, cells, enc, "cpu", HEIGHT,
+        F.write_retrieval(tmp_path / "part", frames, cells, enc, "cpu", HEIGHT,
                           pooled={k: v for k, v in got.items() if k != "f3"})
 
 
@@ -94,7 +95,7 @@ BAD = [
     ("count", dict(meta={"frames": ["f0", "f1"]}), "tensor pooled is F32 [3, 512], expected F32 [2, 512]"),
     ("dtype", dict(tensor=torch.zeros(3, CHANNELS, dtype=torch.float16)), "tensor pooled is F16"),
     ("nan", dict(tensor=torch.full((3, CHANNELS), float("nan"))), "non-finite values"),
-    ("length", dict(tensor=torch.ones(3, CHANNELS)), "a row that is not unit length"),
+    ("length", dict(tensor=torch.ones(3, CHANNELS)), "holds a row of length 22.6, not unit length"),
     ("extra", dict(extra={"x": torch.zeros(1)}), "expected the one tensor 'pooled'"),
 ]
 

@@ -1,7 +1,7 @@
 """Sites mapped on real Ray clusters: a local one (`ray.init(num_cpus=2)`), whose first attempt
-at one cell is killed partway (the test hook of site/cell_task.py), and a head and a worker
-node started as processes of their own, reached through `acesel-map --site --ray-address`.
-The module runs on one xdist worker."""
+at one cell is killed partway (the tests' own task wrapper, cell_kill.py), and a head and a
+worker node started as processes of their own, reached through `acesel-map --site
+--ray-address`. The module runs on one xdist worker."""
 from __future__ import annotations
 
 import os
@@ -22,9 +22,12 @@ from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.mapcheck import check_map
 from acesel_ros.data.registry import read_frames
-from acesel_ros.site.cell_task import FAULT_ENV, InputSpec
+from acesel_ros.site import runners
+from acesel_ros.site.cell_task import InputSpec
 from acesel_ros.site.manifest import check_site
 from acesel_ros.site.mapping import map_site
+from cell_kill import KILL_ENV
+from cell_kill import run_cell as killing_run_cell
 from mapped_scene import run_cli
 from site_scene import CELL_SIZE, FLAGS, OVERLAP, SCHEDULE, corridor_scene
 
@@ -32,6 +35,7 @@ pytestmark = pytest.mark.xdist_group("site_ray")
 
 RAY = Path(sys.executable).with_name("ray")  # the ray command of this environment
 ENV = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", OMP_NUM_THREADS="1")
+HERE = Path(__file__).resolve().parent  # where the workers import cell_kill from
 
 
 @pytest.fixture(scope="module")
@@ -41,15 +45,19 @@ def scene(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def local_run(scene):
-    """The corridor mapped on a local Ray cluster of 2 CPUs; the first attempt at c001 ends its
-    worker process partway through the training."""
+    """The corridor mapped on a local Ray cluster of 2 CPUs, each task through cell_kill.run_cell:
+    the first attempt at c001 ends its worker process partway through the training."""
     root = scene.parent
     marker = root / "c001_killed"
+    path = os.pathsep.join(p for p in (str(HERE), os.environ.get("PYTHONPATH", "")) if p)
+    env = {KILL_ENV: f"c001:{marker}", "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {FAULT_ENV: f"c001:{marker}", "OMP_NUM_THREADS": "1"}})
+             runtime_env={"env_vars": env})
     try:
-        summary = map_site(InputSpec(str(scene)), root / "site", "cpu", dict(SCHEDULE),
-                           partition_config(cell_size=CELL_SIZE, overlap=OVERLAP))
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(runners, "run_cell", killing_run_cell)
+            summary = map_site(InputSpec(str(scene)), root / "site", "cpu", dict(SCHEDULE),
+                               partition_config(cell_size=CELL_SIZE, overlap=OVERLAP))
     finally:
         ray.shutdown()
     return summary, marker
@@ -76,8 +84,8 @@ def test_a_local_ray_run_maps_a_working_site(local_run, scene):
 
 def test_a_killed_task_is_retried_and_leaves_no_partial_map(local_run):
     summary, marker = local_run
-    assert marker.is_file(), "the first attempt at c001 did not run into the hook"
-    assert int(marker.read_text()) != os.getpid(), "the hook ended a worker, not this process"
+    assert marker.is_file(), "the first attempt at c001 was not killed"
+    assert int(marker.read_text()) != os.getpid(), "a worker was killed, not this process"
     assert "c001" in summary.mapped and not summary.failed
     cells = summary.site / "cells"
     assert sorted(p.name for p in cells.iterdir()) == ["c000.acesel", "c000.pooled.safetensors",

@@ -1,6 +1,6 @@
 """The site tests' tiny site: ROOMS generated rooms side by side (ROOM_STEP_M apart along x),
 each mapped as one cell with a token head schedule and a scene memory (which localizes), plus
-one cell marked failed (no map), the retrieval file (site/retrieval.py) and site.json
+one cell marked failed (no map), the retrieval file (site/retrieval_file.py) and site.json
 (site/manifest.py).
 conftest.py builds it once per test run (fixture `tiny_site`).
 
@@ -59,7 +59,7 @@ def build_site(root: Path) -> TinySite:
     from acesel_ros.core.encoder import load_encoder
     from acesel_ros.data.ace_layout import read_ace_folder, write_ace_folder
     from acesel_ros.site.manifest import SiteCell, SiteManifest, write_site
-    from acesel_ros.site.retrieval import write_retrieval
+    from acesel_ros.site.retrieval_file import write_retrieval
     from tiny_config import tiny_preset
 
     root.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,6 @@
 """acesel-map --site: the flags of a site run and the run (site/mapping.py)."""
 from __future__ import annotations
 
-import importlib
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -11,8 +10,6 @@ from ..core.errors import ConfigError, InputError
 from .input_args import input_options
 
 FLAGS = {"cell_size": "--cell-size", "overlap": "--overlap"}  # partition field -> flag
-RAY_MISSING = ("Ray is not installed: install the site extra (pip install 'acesel_ros[site]') "
-               "or map the cells one after another in this process with --workers 0")
 
 
 def add_site_arguments(p) -> None:
@@ -47,19 +44,16 @@ def run_site(args, overrides: dict) -> int:
     """Map args.input as the site folder args.output; 1 where a cell failed."""
     from ..site.cell_task import InputSpec
     from ..site.mapping import map_site
+    from ..site.runners import check_workers, require_ray
 
     values = {k: getattr(args, k) for k in FLAGS if getattr(args, k) is not None}
     try:
         pcfg = partition_config(**values)
     except ConfigError as e:
         raise InputError(f"{FLAGS.get(e.field, '--site')}: {e.reason}") from None
-    if args.workers is not None and args.workers < 0:
-        raise InputError(f"--workers: expected 0 or more, got {args.workers}")
+    check_workers(args.workers, "--workers")
     if args.workers != 0:
-        try:
-            importlib.import_module("ray")  # only whether it is there
-        except ImportError:
-            raise InputError(RAY_MISSING) from None
+        require_ray("--workers 0")  # only whether it is there
     if args.plots:
         raise InputError("--plots: a site's plot is its partition.png; not used with --site")
     reader, options = input_options(args.input, args, "train", progress=not args.quiet)

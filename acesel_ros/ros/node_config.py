@@ -1,6 +1,6 @@
-"""The localizer node's parameters: names, defaults (= config/localizer.yaml), descriptions, a
-check per parameter, and validation into a NodeConfig. No rclpy import, so it is testable
-anywhere.
+"""The localizer node's parameters: names, defaults (= config/localizer.yaml; the site_* ones
+from site/options.SiteOptions), descriptions, a check per parameter, and validation into a
+NodeConfig. No rclpy import (nor torch), so it is testable anywhere.
 
 Parameters marked `runtime` may change in any lifecycle state (`ros2 param set`); the others
 are read by `configure` and may be changed only while the node is unconfigured."""
@@ -14,6 +14,9 @@ from ..core.alignment import Similarity
 from ..core.covariance import CovariancePolicy
 from ..core.errors import InputError
 from ..core.gating import GateConfig
+from ..site.options import SiteOptions
+
+SITE_DEFAULTS = SiteOptions()  # the site_* parameters' defaults
 
 DEVICES = ("auto", "cpu", "cuda")
 TRANSPORTS = ("raw", "compressed")
@@ -140,26 +143,18 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gate_confirm_frames", 0, "Sequence gate: hold a jump until this many "
               "consecutive confident frames agree with each other; 0 = publish jumps at once.",
               _int),
-    ParamSpec("site_max_loaded_cells", 4, "Site map_path: most cell maps held in memory at "
-              "once (the least recently used is freed).", _count),
-    ParamSpec("site_cells_per_query", 2, "Site map_path: most cells one query runs (around the "
-              "prior, or the best retrieved).", _count),
-    ParamSpec("site_prior_margin_m", 1.0, "Site map_path: a cell is around the prior when its "
-              "mapping cameras' bounds, grown by this many metres, contain it.", _float),
-    ParamSpec("site_stop_inliers", 200, "Site map_path: a cell's pose with this many inliers "
-              "ends the query (a weaker confident pose lets the next chosen cell run).", _count),
+    ParamSpec("site_max_loaded_cells", SITE_DEFAULTS.max_loaded_cells, "Site map_path: most "
+              "cell maps held in memory at once (the least recently used is freed).", _count),
+    ParamSpec("site_cells_per_query", SITE_DEFAULTS.cells_per_query, "Site map_path: most "
+              "cells one query runs (around the prior, or the best retrieved).", _count),
+    ParamSpec("site_prior_margin_m", SITE_DEFAULTS.prior_margin_m, "Site map_path: a cell is "
+              "around the prior when its mapping cameras' bounds, grown by this many metres, "
+              "contain it.", _float),
+    ParamSpec("site_stop_inliers", SITE_DEFAULTS.stop_inliers, "Site map_path: a cell's pose "
+              "with this many inliers ends the query (a weaker confident pose lets the next "
+              "chosen cell run).", _count),
 )
 SPECS = {p.name: p for p in PARAMS}
-
-
-@dataclass(frozen=True)
-class SiteOptions:
-    """How a site (map_path a site folder) is served: site/localizer.SiteLocalizer's limits
-    (defaults: the site_* parameters')."""
-    max_loaded_cells: int = SPECS["site_max_loaded_cells"].default
-    cells_per_query: int = SPECS["site_cells_per_query"].default
-    prior_margin_m: float = SPECS["site_prior_margin_m"].default
-    stop_inliers: int = SPECS["site_stop_inliers"].default
 
 
 @dataclass(frozen=True)

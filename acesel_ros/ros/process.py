@@ -3,12 +3,13 @@ autostart (configure + activate), spinning until SIGINT/SIGTERM or the node is f
 an exit that skips the interpreter's teardown.
 
 The node class comes in as `make_node` (ros/localizer_node.py passes itself), so that this
-module and the node import nothing of each other."""
+module and the node import nothing of each other: what this module uses of a node is
+`ManagedNode`."""
 from __future__ import annotations
 
 import os
 import sys
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import Any, Callable, Optional, Protocol
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -16,9 +17,6 @@ from rclpy.lifecycle import TransitionCallbackReturn
 
 from ..core.errors import InputError
 from .node_config import PARAMS, check_value
-
-if TYPE_CHECKING:
-    from .localizer_node import LocalizerNode
 
 PROG = "acesel-localizer"
 SUCCESS = TransitionCallbackReturn.SUCCESS
@@ -36,7 +34,23 @@ Services: ~/relocalize (std_srvs/Trigger), the lifecycle services (~/change_stat
 Parameters (defaults as in config/localizer.yaml):
 """ + "\n".join(f"  {s.name} (default {s.default!r}): {s.description}" for s in PARAMS)
 
-NodeFactory = Callable[[], "LocalizerNode"]
+
+class ManagedNode(Protocol):
+    """What `run` and `autostart_node` use of the node: an rclpy lifecycle node that says
+    whether it is finalized and why its last transition failed."""
+    quiet_failures: bool
+    last_failure: str
+
+    @property
+    def finalized(self) -> bool: ...
+    def get_parameter(self, name: str) -> Any: ...
+    def get_logger(self) -> Any: ...
+    def trigger_configure(self) -> Any: ...
+    def trigger_activate(self) -> Any: ...
+    def destroy_node(self) -> None: ...
+
+
+NodeFactory = Callable[[], ManagedNode]
 
 
 def _error(text: str) -> int:
@@ -97,7 +111,7 @@ def run(make_node: NodeFactory, argv=None) -> int:
     return 0
 
 
-def autostart_node(node: LocalizerNode) -> Optional[str]:
+def autostart_node(node: ManagedNode) -> Optional[str]:
     """configure + activate; the one-line reason if either fails (None when active). The
     reason is returned, not logged, so that the caller's error line is the only one."""
     node.quiet_failures = True

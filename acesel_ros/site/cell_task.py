@@ -10,7 +10,6 @@ owns (`pool`, the cell's core frames) for the site's retrieval, beside the map
 """
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,10 +21,6 @@ from ..core.frames import Frame
 from ..data.reader_protocol import ReadOptions
 from ..data.registry import read_frames
 from .pooled import pooled_path, write_pooled
-
-# Test hook: "CELL:MARKER" ends the process running CELL the first time (while MARKER does not
-# exist; it is created), partway through its training, as a killed worker would.
-FAULT_ENV = "ACESEL_SITE_TEST_FAULT"
 
 
 @dataclass(frozen=True)
@@ -80,21 +75,6 @@ def select_frames(frames: list[Frame], names: tuple[str, ...], cell: str) -> lis
     return [by_name[n] for n in names]
 
 
-def _fault_head(task: CellTask, new_head):
-    """`new_head`, or for the cell named by FAULT_ENV's first run one that ends the process
-    (leaving a partial temporary beside the map, as a worker killed while writing it would)."""
-    cell, _, marker = os.environ.get(FAULT_ENV, "").partition(":")
-    if cell != task.name or not marker or os.path.exists(marker):
-        return new_head
-
-    def crash(*args, **kwargs):
-        Path(marker).write_text(str(os.getpid()))
-        p = Path(task.map_path)
-        (p.parent / f".{p.name}.{os.getpid()}.00000000{p.suffix}").write_bytes(b"partial")
-        os._exit(1)
-    return crash
-
-
 def run_cell(task: CellTask) -> CellResult:
     """Map one cell; raises on failure (the caller retries and records the error)."""
     from ..core import trainer
@@ -109,8 +89,7 @@ def run_cell(task: CellTask) -> CellResult:
     frames = select_frames(task.input.read(), task.frames, task.name)
     pooled_path(task.map_path).unlink(missing_ok=True)  # a previous run's, of other frames
     summary = trainer.train_map(frames, task.map_path, task.config, progress=False,
-                                encoder_path=task.encoder_path,
-                                new_head=_fault_head(task, trainer.new_head))
+                                encoder_path=task.encoder_path)
     t1 = time.perf_counter()
     if task.pool:
         write_cell_pooled(task, select_frames(frames, task.pool, task.name))
@@ -121,7 +100,7 @@ def run_cell(task: CellTask) -> CellResult:
 def write_cell_pooled(task: CellTask, frames: list[Frame]) -> None:
     """The pooled retrieval vectors of `frames`, beside the task's map."""
     from ..core.encoder import load_encoder, resolve_device
-    from .retrieval import GEM_P, pool_frames
+    from .describe import GEM_P, pool_frames
 
     dev = resolve_device(task.config.device)
     encoder, sha = load_encoder(task.encoder_path, dev)

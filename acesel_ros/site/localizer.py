@@ -35,10 +35,10 @@ from ..core.localizer import (LocalizationResult, Localizer, check_image_height,
 from ..core.memory import release_memory
 from ..core.solver import SolverConfig
 from .manifest import check_cell_map, read_site, site_file
+from .options import SiteOptions
 from .retrieval import RetrievalIndex
 
-DEFAULT_MARGIN_M = 1.0
-DEFAULT_STOP_INLIERS = 200
+_DEFAULTS = SiteOptions()
 
 
 @dataclass
@@ -82,10 +82,12 @@ def prior_position(prior) -> Optional[np.ndarray]:
 
 class SiteLocalizer:
     def __init__(self, site_path, encoder_path=None, device: str = "auto",
-                 max_loaded_cells: int = 4, cells_per_query: int = 2,
+                 max_loaded_cells: int = _DEFAULTS.max_loaded_cells,
+                 cells_per_query: int = _DEFAULTS.cells_per_query,
                  min_inliers: Optional[int] = None, image_height: Optional[int] = None,
-                 prior_margin_m: float = DEFAULT_MARGIN_M, solver: Optional[SolverConfig] = None,
-                 stop_inliers: int = DEFAULT_STOP_INLIERS):
+                 prior_margin_m: float = _DEFAULTS.prior_margin_m,
+                 solver: Optional[SolverConfig] = None,
+                 stop_inliers: int = _DEFAULTS.stop_inliers):
         self.max_loaded_cells = _count("max_loaded_cells", max_loaded_cells)
         self.cells_per_query = _count("cells_per_query", cells_per_query)
         self.stop_inliers = _count("stop_inliers", stop_inliers)

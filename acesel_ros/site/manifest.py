@@ -30,7 +30,8 @@ from ..core.mapcheck import CheckedMap, check_map
 SITE_FORMAT = "acesel-site"
 SITE_FORMAT_VERSION = 1
 SITE_FILE = "site.json"
-MAX_CELLS = 100_000
+RETRIEVAL_FILE = "retrieval.safetensors"  # site/retrieval_file.py
+MAX_CELLS = 100_000  # in the manifest and in the retrieval file
 MAX_SITE_BYTES = 1 << 30  # site.json larger than this is refused before it is read
 STATUSES = ("done", "failed", "pending")
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -78,7 +79,7 @@ class SiteManifest:
     preset: str
     partition: dict
     cells: tuple[SiteCell, ...]
-    retrieval: Optional[str] = "retrieval.safetensors"
+    retrieval: Optional[str] = RETRIEVAL_FILE
     config: dict = field(default_factory=dict)
     acesel_version: str = __version__
     format_version: int = SITE_FORMAT_VERSION

@@ -31,7 +31,6 @@ from .pooled import SUFFIX as POOLED_SUFFIX
 from .pooled import pooled_path, read_pooled
 
 CELLS_DIR = "cells"
-RETRIEVAL_FILE = "retrieval.safetensors"
 PLOT_FILE = "partition.png"
 
 
@@ -124,7 +123,7 @@ def _task_vectors(out: Path, cells: list[SiteCell], encoder_sha256: str, image_h
                   log) -> dict[str, np.ndarray]:
     """The pooled vectors the cell tasks wrote (frame name -> vector); a file that is missing
     or fails its checks is logged and left out (its frames are encoded in this process)."""
-    from .retrieval import GEM_P
+    from .describe import GEM_P
 
     vectors: dict[str, np.ndarray] = {}
     for c in cells:
@@ -143,10 +142,11 @@ def _task_vectors(out: Path, cells: list[SiteCell], encoder_sha256: str, image_h
 
 def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, encoder_sha256,
                      device, image_height: int, log) -> Optional[str]:
-    """retrieval.safetensors over the frames of the finished cells, from the cell tasks' pooled
-    vectors (encoding here only the frames they lack); None where it cannot be."""
+    """The retrieval file (its name in the site folder) over the frames of the finished cells,
+    from the cell tasks' pooled vectors (encoding here only the frames they lack); None where it
+    cannot be."""
     try:
-        from .retrieval import write_retrieval
+        from .retrieval_file import write_retrieval
     except ImportError:
         log("retrieval: not written (this install has no site retrieval)")
         return None
@@ -164,9 +164,9 @@ def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, enc
     missing = sum(n not in vectors for n in used)
     if missing:
         log(f"retrieval: {missing} of {len(used)} frames encoded in this process")
-    write_retrieval(out, [index[n] for n in used], members, encoder_path, device, image_height,
-                    pooled=vectors)
-    return RETRIEVAL_FILE
+    path = write_retrieval(out, [index[n] for n in used], members, encoder_path, device,
+                           image_height, pooled=vectors)
+    return path.name
 
 
 def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dict,
@@ -181,8 +181,7 @@ def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dic
     from ..core.encoder import load_encoder
 
     t0 = time.perf_counter()
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
-        raise InputError(f"workers: expected a count of at least 0, got {workers!r}")
+    runners.check_workers(workers)
     out = Path(output_dir)
     old = _prepare_folder(out)
     input_spec = replace(input_spec, path=str(Path(input_spec.path).resolve()))  # for any worker

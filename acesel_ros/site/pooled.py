@@ -1,12 +1,12 @@
-"""A cell's pooled frame vectors: the GeM-pooled encoder features (retrieval.gem) of the
+"""A cell's pooled frame vectors: the GeM-pooled encoder features (describe.gem) of the
 frames a cell task owns (its core frames), written by the task beside its map as
 `cells/NAME.pooled.safetensors`, so that the site's retrieval file is fitted from vectors the
 tasks computed in parallel instead of encoding every mapping frame again in the driver.
 
 The file is untrusted input when a run reads it back (the same run, or a resumed one): its
 format, encoder, image height and pooling, the tensor's dtype and shape, unique frame names,
-finite unit-length rows are checked, and a file that fails is refused with one line naming it
-(the driver then encodes those frames itself).
+finite unit-length rows (site/tensor_checks.py) are checked, and a file that fails is refused
+with one line naming it (the driver then encodes those frames itself).
 """
 from __future__ import annotations
 
@@ -20,13 +20,13 @@ import torch
 from ..core import mapfile
 from ..core.encoder import CHANNELS
 from ..core.errors import InputError
+from .tensor_checks import check_finite, check_unit_rows
 
 FORMAT = "acesel-pooled"
 FORMAT_VERSION = 1
 SUFFIX = ".pooled.safetensors"
 TENSOR = "pooled"
 MAX_FRAMES = 1_000_000
-_UNIT_TOLERANCE = 0.02
 
 
 def pooled_path(map_path) -> Path:
@@ -76,9 +76,6 @@ def read_pooled(path, encoder_sha256: str, image_height: int,
         raise InputError(f"{label}: tensor {TENSOR} is {e.dtype} {list(e.shape)}, expected F32 "
                          f"[{len(names)}, {CHANNELS}]")
     v = mapfile.read_data(header, InputError)[TENSOR].numpy()
-    if not np.isfinite(v).all():
-        raise InputError(f"{label}: tensor {TENSOR} holds non-finite values (NaN or inf)")
-    norms = np.linalg.norm(v, axis=1)
-    if (np.abs(norms - 1.0) > _UNIT_TOLERANCE).any():
-        raise InputError(f"{label}: tensor {TENSOR} holds a row that is not unit length")
+    check_finite(label, TENSOR, v)
+    check_unit_rows(label, TENSOR, v)
     return {n: v[i] for i, n in enumerate(names)}

@@ -1,163 +1,32 @@
-"""Global descriptors: which cells of a site a query image shows.
+"""Which cells of a site a query image shows: the site's retrieval file, read back as untrusted
+input, and the search.
 
-One vector per image from the encoder's stride-8 feature map (1 x C x h x w): GeM pooling
-(p = 3) of the rectified features, L2-normalised, then a PCA fitted on the site's own mapping
-frames (mean and the top `MAX_DIMS` principal directions, stored in the file), L2-normalised
-again. `write_retrieval` takes the frames' pooled vectors (the cell tasks', site/pooled.py,
-or encodes the frames it lacks) and writes `retrieval.safetensors`
-beside `site.json`: the frames' descriptors, their camera centres, which cells hold each frame
-and the projection. `RetrievalIndex.load` treats that file as untrusted input (names, dtypes,
-shapes, sizes, finite values, indices in range; one-line InputError naming the file and the
-tensor) and `top_cells` ranks cells by their best-matching frame through an exact faiss
-inner-product index (numpy where faiss is not installed).
+`RetrievalIndex.load` checks the file (site/retrieval_file.py) before using any of it: names,
+dtypes, shapes and sizes from the header before the data is read, then finite values, unit
+rows and indices in range (one-line InputError naming the file and the tensor); its cells must
+be the site's. `describe` turns a query's features into its descriptor (site/describe.py, with
+the file's projection) and `top_cells` ranks cells by their best-matching frame through an
+exact faiss inner-product index (numpy where faiss is not installed).
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Iterable, Mapping, Optional, Sequence
+from typing import Iterable, Optional
 
 import numpy as np
 import torch
 
 from ..core import mapfile
-from ..core.encoder import CHANNELS, load_encoder, normalise_grey, resolve_device
+from ..core.encoder import CHANNELS
 from ..core.errors import InputError
-from ..core.frames import Frame, resize_to_height, to_grey
-
-FILE_NAME = "retrieval.safetensors"
-FORMAT = "acesel-retrieval"
-FORMAT_VERSION = 1
-GEM_P = 3.0
-MAX_DIMS = 128  # descriptor length after the PCA
-MIN_PCA_FRAMES = 9  # fewer frames: no PCA (the pooled vector itself, C long)
-MAX_FRAMES = 2_000_000
-MAX_MEMBERSHIP = 16_000_000  # (frame, cell) pairs: frames held by several cells (overlap)
-MAX_CELLS = 100_000
-_EPS = 1e-6
-
-DESCRIPTORS, CENTRES, MEMBERSHIP = "descriptors", "centres", "membership"
-MEAN, PROJECTION = "projection.mean", "projection.matrix"
+from .describe import EPS, GEM_P, Projection, describe, unit_rows
+from .manifest import MAX_CELLS
+from .retrieval_file import (CENTRES, DESCRIPTORS, FORMAT, FORMAT_VERSION, MAX_FRAMES,
+                             MAX_MEMBERSHIP, MEAN, MEMBERSHIP, PROJECTION)
+from .tensor_checks import check_finite, check_unit_rows
 
 
-@torch.no_grad()
-def gem(feats: torch.Tensor, p: float = GEM_P) -> np.ndarray:
-    """1 x C x h x w features -> C float32: GeM pooling of the rectified features, unit length."""
-    x = feats.detach().float().reshape(feats.shape[-3], -1).clamp(min=_EPS)
-    v = x.pow(p).mean(1).pow(1.0 / p).cpu().numpy().astype(np.float32)
-    return v / max(float(np.linalg.norm(v)), _EPS)
-
-
-def _unit_rows(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, np.float32)
-    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), _EPS)
-
-
-@dataclass(frozen=True)
-class Projection:
-    """Pooled vector (C) -> descriptor (D): (v - mean) @ matrix.T, unit length."""
-    mean: np.ndarray  # C float32
-    matrix: np.ndarray  # D x C float32
-
-    @property
-    def dims(self) -> int:
-        return int(self.matrix.shape[0])
-
-    def apply(self, pooled: np.ndarray) -> np.ndarray:
-        """N x C (or C) pooled vectors -> N x D (or D) unit descriptors."""
-        x = np.asarray(pooled, np.float32)
-        out = _unit_rows((x.reshape(-1, x.shape[-1]) - self.mean) @ self.matrix.T)
-        return out if x.ndim == 2 else out[0]
-
-
-def fit_projection(pooled: np.ndarray, dims: int = MAX_DIMS) -> Projection:
-    """PCA of the N x C pooled vectors onto min(dims, N - 1) directions; below MIN_PCA_FRAMES
-    frames the identity (no centring)."""
-    x = np.asarray(pooled, np.float64)
-    n, c = x.shape
-    if n < MIN_PCA_FRAMES:
-        return Projection(np.zeros(c, np.float32), np.eye(c, dtype=np.float32))
-    mean = x.mean(0)
-    _, _, vt = np.linalg.svd(x - mean, full_matrices=False)
-    d = min(dims, n - 1, c)
-    return Projection(mean.astype(np.float32), np.ascontiguousarray(vt[:d], np.float32))
-
-
-def describe(feats: torch.Tensor, projection: Optional[Projection] = None) -> np.ndarray:
-    """1 x C x h x w features -> one float32 unit vector (the pooled one, or projected)."""
-    v = gem(feats)
-    return v if projection is None else projection.apply(v)
-
-
-@torch.no_grad()
-def encode_image(encoder, device: torch.device, image: np.ndarray, K: np.ndarray,
-                 height: int) -> torch.Tensor:
-    """An image (grey or RGB) at `height` pixels -> the encoder's 1 x C x h x w features."""
-    grey, _ = resize_to_height(to_grey(image), K, height)
-    x = normalise_grey(torch.from_numpy(np.ascontiguousarray(grey))[None, None].to(device))
-    return encoder(x)
-
-
-def pool_frames(frames: Sequence[Frame], encoder, device: torch.device, image_height: int,
-                progress: bool = False) -> np.ndarray:
-    """N x C float32: each frame's GeM-pooled encoder features at `image_height` (unit rows)."""
-    from tqdm import tqdm
-
-    out = np.zeros((len(frames), CHANNELS), np.float32)
-    for i, f in enumerate(tqdm(frames, desc="retrieval", unit="img", disable=not progress)):
-        out[i] = gem(encode_image(encoder, device, f.load_image(), f.K, int(image_height)))
-    return out
-
-
-def write_retrieval(site_dir, frames: Sequence[Frame], cells_of_frame: Sequence[Sequence[str]],
-                    encoder_path=None, device: str = "auto", image_height: int = 480,
-                    progress: bool = False,
-                    pooled: Optional[Mapping[str, np.ndarray]] = None) -> Path:
-    """Write SITE/retrieval.safetensors (atomically) over `frames`. `cells_of_frame[i]`: the
-    names of the cells that hold frames[i]. `pooled`: frame name -> its pooled vector where
-    already computed (the cell tasks'); every other frame is encoded here. Returns the path."""
-    if len(frames) != len(cells_of_frame):
-        raise ValueError(f"{len(frames)} frames but {len(cells_of_frame)} cell lists")
-    if not 1 <= len(frames) <= MAX_FRAMES:
-        raise InputError(f"retrieval: {len(frames)} frames (expected 1..{MAX_FRAMES})")
-    dev = resolve_device(device)
-    encoder, sha = load_encoder(encoder_path, dev)
-    names: dict[str, int] = {}
-    pairs, centres = [], []
-    for i, (f, cells) in enumerate(zip(frames, cells_of_frame)):
-        if f.pose is None:
-            raise InputError(f"{f.source or f.name}: a mapping frame needs a pose")
-        centres.append(np.asarray(f.pose, np.float64)[:3, 3])
-        for c in cells:
-            pairs.append((i, names.setdefault(str(c), len(names))))
-    given = pooled or {}
-    vectors = np.zeros((len(frames), CHANNELS), np.float32)
-    missing = []
-    for i, f in enumerate(frames):
-        if f.name in given:
-            vectors[i] = given[f.name]
-        else:
-            missing.append(i)
-    if missing:
-        vectors[missing] = pool_frames([frames[i] for i in missing], encoder, dev, image_height,
-                                       progress)
-    proj = fit_projection(vectors)
-    tensors = {
-        DESCRIPTORS: torch.from_numpy(proj.apply(vectors).astype(np.float16)),
-        CENTRES: torch.from_numpy(np.stack(centres).astype(np.float32)),
-        MEMBERSHIP: torch.tensor(pairs, dtype=torch.int32).reshape(-1, 2),
-        MEAN: torch.from_numpy(proj.mean),
-        PROJECTION: torch.from_numpy(proj.matrix),
-    }
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "encoder_sha256": sha,
-            "image_height": int(image_height), "gem_p": GEM_P, "cells": list(names)}
-    out = Path(site_dir) / FILE_NAME
-    mapfile.save_tensors(out, tensors, {mapfile.METADATA_KEY: json.dumps(meta)})
-    return out
-
-
-# ----- loading (untrusted) -----
 def _meta(label: str, header: mapfile.Header, encoder_sha256: Optional[str]) -> dict:
     try:
         meta = json.loads(header.metadata.get(mapfile.METADATA_KEY, ""))
@@ -255,15 +124,11 @@ class RetrievalIndex:
         tensors = mapfile.read_data(header, InputError)
         arrays = {}
         for name, t in tensors.items():
-            a = t.float().numpy() if t.is_floating_point() else t.numpy()
-            if t.is_floating_point() and not np.isfinite(a).all():
-                raise InputError(f"{label}: tensor {name} holds non-finite values (NaN or inf)")
-            arrays[name] = a
+            arrays[name] = t.float().numpy() if t.is_floating_point() else t.numpy()
+            if t.is_floating_point():
+                check_finite(label, name, arrays[name])
         desc = arrays[DESCRIPTORS]
-        norms = np.linalg.norm(desc, axis=1)
-        if (np.abs(norms - 1.0) > 0.02).any():
-            raise InputError(f"{label}: tensor {DESCRIPTORS} holds a row of length "
-                             f"{float(norms[np.abs(norms - 1.0) > 0.02][0]):.3g}, not unit length")
+        check_unit_rows(label, DESCRIPTORS, desc)
         memb = arrays[MEMBERSHIP].astype(np.int64)
         for col, limit, what in ((0, n, "frame"), (1, len(meta["cells"]), "cell")):
             bad = (memb[:, col] < 0) | (memb[:, col] >= limit)
@@ -277,7 +142,7 @@ class RetrievalIndex:
         frame_cells = [cell_of[bounds[i]:bounds[i + 1]] for i in range(n)]
         proj = Projection(arrays[MEAN].astype(np.float32), arrays[PROJECTION].astype(np.float32))
         return cls(str(path), meta["encoder_sha256"], meta["image_height"], proj,
-                   _unit_rows(desc), arrays[CENTRES].astype(np.float32), names, frame_cells)
+                   unit_rows(desc), arrays[CENTRES].astype(np.float32), names, frame_cells)
 
     def describe(self, feats: torch.Tensor) -> np.ndarray:
         """A query's features (at `image_height`) -> its D-long descriptor."""
@@ -310,7 +175,7 @@ class RetrievalIndex:
         if q.shape[0] != self.descriptors.shape[1] or not np.isfinite(q).all():
             raise ValueError(f"descriptor of length {q.shape[0]}, the index holds "
                              f"{self.descriptors.shape[1]}")
-        q = q / max(float(np.linalg.norm(q)), _EPS)
+        q = q / max(float(np.linalg.norm(q)), EPS)
         ok = None if allowed is None else {self._where[c] for c in allowed if c in self._where}
         m = min(self.frames, max(32, 4 * k))
         while True:

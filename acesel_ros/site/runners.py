@@ -18,10 +18,27 @@ from .cell_task import CellResult, CellTask, run_cell
 
 ATTEMPTS = 2  # each cell: the first try and one retry
 RAY_MISSING = ("Ray is not installed: install the site extra (pip install 'acesel_ros[site]') "
-               "or map the cells in this process with workers 0")
+               "or map the cells one after another in this process with {no_ray}")
 
 Done = Callable[[CellResult], None]
 Failed = Callable[[str, str], None]  # cell name, one-line error
+
+
+def check_workers(workers, name: str = "workers") -> None:
+    """InputError (one line, naming `name`) unless `workers` is None or a count >= 0."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 0):
+        raise InputError(f"{name}: expected a count of at least 0, got {workers!r}")
+
+
+def require_ray(no_ray: str = "workers 0"):
+    """The ray module; InputError (RAY_MISSING, with `no_ray`: how the caller names mapping
+    without Ray) where it is not installed."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError(RAY_MISSING.format(no_ray=no_ray)) from None
+    return ray
 
 
 def one_line(exc: BaseException) -> str:
@@ -57,10 +74,7 @@ def ray_cluster(address: Optional[str] = None) -> Iterator[Cluster]:
     """Ray as this process already uses it, or connected to `address` (else RAY_ADDRESS), or a
     local cluster of this machine's cores; one this function started or joined is shut down
     on leaving."""
-    try:
-        import ray
-    except ImportError:
-        raise InputError(RAY_MISSING) from None
+    ray = require_ray()
     started = False
     if not ray.is_initialized():
         address = address or os.environ.get("RAY_ADDRESS") or None

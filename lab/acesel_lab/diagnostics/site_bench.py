@@ -78,6 +78,7 @@ from acesel_ros.core.atomic import atomic_dir, write_text_atomic
 from acesel_ros.core.config import STRATEGIES, PartitionConfig, partition_config, preset
 from acesel_ros.core.errors import InputError
 from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_ros.site.options import SiteOptions
 
 from ..scenes.cache import ensure_scene
 from . import site_bench_report as report
@@ -105,8 +106,8 @@ class Bench:
     sampling: str = ""  # a sampling strategy for both presets ("": the presets' own)
     latency_queries: int = 30
     overhead_modes: tuple[str, ...] = tuple(m for m, _ in OVERHEAD_MODES)  # in the order run
-    cells_per_query: int = 2
-    max_loaded_cells: int = 4
+    cells_per_query: int = SiteOptions.cells_per_query
+    max_loaded_cells: int = SiteOptions.max_loaded_cells
     synthetic_cells: tuple[int, ...] = SYNTHETIC_CELLS
 
     def config(self, overhead: bool = False) -> dict:
@@ -359,9 +360,8 @@ def inside(site: Path, names: list[str], position: np.ndarray, margin: float) ->
 def latency_queries(site: Path, names: list[str], frames, n: int) -> list:
     """Up to n of the test frames (in order, spread evenly) inside the cells `names`' bounds
     (grown by the site localizer's prior margin); all test frames when none is."""
-    from acesel_ros.site.localizer import DEFAULT_MARGIN_M
-
-    mine = [f for f in frames if inside(site, names, np.asarray(f.pose)[:3, 3], DEFAULT_MARGIN_M)]
+    margin = SiteOptions.prior_margin_m
+    mine = [f for f in frames if inside(site, names, np.asarray(f.pose)[:3, 3], margin)]
     mine = mine or list(frames)
     if len(mine) > n:
         mine = [mine[i] for i in np.linspace(0, len(mine) - 1, n).round().astype(int)]
@@ -551,8 +551,8 @@ def _main(argv) -> int:
                    help="torch threads in this process, and the CPUs of the Ray cluster")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--latency-queries", type=int, default=30, help="queries per cell count and mode")
-    p.add_argument("--cells-per-query", type=int, default=2)
-    p.add_argument("--max-loaded-cells", type=int, default=4)
+    p.add_argument("--cells-per-query", type=int, default=SiteOptions.cells_per_query)
+    p.add_argument("--max-loaded-cells", type=int, default=SiteOptions.max_loaded_cells)
     p.add_argument("--report-only", action="store_true")
     args = p.parse_args(argv)
     parts = tuple(x.strip() for x in args.parts.split(",") if x.strip())

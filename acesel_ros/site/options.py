@@ -1,0 +1,21 @@
+"""How a site is served: the limits of site/localizer.SiteLocalizer, with their defaults.
+
+The one place these defaults are written: the node's site_* parameters (ros/node_config.py,
+config/localizer.yaml), SiteLocalizer's constructor and the lab's site benchmark take them from
+here. Imports nothing heavy (no torch, no faiss), so the node's configuration reads it anywhere.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SiteOptions:
+    """`max_loaded_cells`: most cell maps held in memory at once (least recently used freed);
+    `cells_per_query`: most cells one query runs; `prior_margin_m`: metres a cell's mapping
+    cameras' bounds grow by when the prior is matched to cells; `stop_inliers`: the inliers of
+    a pose that ends a query before the other chosen cells run."""
+    max_loaded_cells: int = 4
+    cells_per_query: int = 2
+    prior_margin_m: float = 1.0
+    stop_inliers: int = 200
