@@ -67,7 +67,9 @@ def test_map_from_bag_equals_the_folder_map_and_localizes(mapped_scene, tmp_path
     # to 1e-6). A depth that the bag path scaled 5 % off moves that loss by 3.7 %.
     # (Random sampling: the attention's top share is a threshold that such rounding may tip
     # for a cell, and the buffers would then differ.)
-    short = tiny_preset(max_iterations=SHORT, sampling={"strategy": "random"})
+    # a scene memory (rows labelled from the bag's depth) lets the short map localize
+    short = tiny_preset(max_iterations=SHORT, sampling={"strategy": "random"},
+                        memory_rows=20_000, memory_dims=32)
     runs = {name: trainer.train_map(source, tmp_path / f"{name}.acesel", short, progress=False)
             for name, source in (("bag", frames), ("folder", truth))}
     bag_s, dir_s = runs["bag"], runs["folder"]
@@ -77,9 +79,9 @@ def test_map_from_bag_equals_the_folder_map_and_localizes(mapped_scene, tmp_path
     assert bag_h["final_loss"] == pytest.approx(dir_h["final_loss"], rel=1e-2)
     assert bag_h["final_inlier10"] == pytest.approx(dir_h["final_inlier10"], abs=0.02)
 
-    # So the full map of the same frames (the suite's shared one) is the bag's map: it
-    # localizes the test split within the bound that test_end_to_end.py holds it to.
-    loc = Localizer(mapped_scene.map_path, device="cpu")
+    # The bag's own map localizes the test split within the bound that test_end_to_end.py
+    # holds the shared map to.
+    loc = Localizer(tmp_path / "bag.acesel", device="cpu")
     errs = []
     for fr in read_ace_folder(mapped_scene.scene, split="test"):
         res = loc.localize(fr.load_image(), fr.K)

@@ -42,9 +42,11 @@ def test_auto_stays_best_effort_for_a_best_effort_publisher(tmp_path):
         assert proc.wait_log("ready:", 1)
         ready = next(ln for ln in proc.lines if "ready:" in ln)
         assert "QoS image best_effort, keep_last 10 (auto: no publisher yet)" in ready, ready
-        wait_until(lambda: "1 best effort" in last_diag_values(client)["image_qos"], 3)
-        got = last_diag_values(client)["image_qos"]
-        assert got.startswith("best_effort") and "now subscribed" not in proc.log, got
+        # the same QoS once the publisher is there, and the reason says so
+        assert wait_until(lambda: last_diag_values(client)["image_qos"] == (
+            "best_effort, keep_last 10 (auto: 1 publisher, 1 best effort)"), 5), \
+            last_diag_values(client)
+        assert "now subscribed" not in proc.log, proc.log
 
 
 def test_fixed_reliable_and_a_qos_override_that_wins(tmp_path):

@@ -330,6 +330,8 @@ class LocalizerNode(LifecycleNode):
                 self._subscribe_input(name, choice)
                 self.get_logger().info(f"{self._input_topic(name)}: now subscribed "
                                        f"{self._qos_text(name)}")
+            elif choice != got[1]:  # the same QoS, for other publishers: say why now
+                self._inputs[name] = (got[0], choice)
         loss = self._loss.check() if self._loss is not None else None
         self._loss_report = loss
         if loss is not None and loss.lossy:

@@ -85,10 +85,14 @@ def parse_args(argv=None):
     return a
 
 
-def _spin_forever() -> None:  # a busy core for the loaded rows
-    x = 0
+def _spin_forever(parent: int) -> None:
+    """A busy core for the loaded rows, until its parent goes (killed or not)."""
+    x, n = 0, 0
     while True:
         x = (x * 1103515245 + 12345) & 0x7FFFFFFF
+        n += 1
+        if n % 2_000_000 == 0 and os.getppid() != parent:
+            return
 
 
 class BackgroundLoad:
@@ -100,7 +104,8 @@ class BackgroundLoad:
     def __enter__(self):
         if self.kind == "two_threads":
             ctx = multiprocessing.get_context("spawn")
-            self.procs = [ctx.Process(target=_spin_forever, daemon=True) for _ in range(2)]
+            self.procs = [ctx.Process(target=_spin_forever, args=(os.getpid(),), daemon=True)
+                          for _ in range(2)]
             for pr in self.procs:
                 pr.start()
         return self
@@ -186,7 +191,9 @@ class Receiver:
         self._rclpy.try_shutdown(context=self.ctx)
 
 
-def start_node(a, domain: int, ns: str, transport: str, env_extra: dict, log_dir: Path):
+def start_node(a, domain: int, ns: str, transport: str, env_extra: dict, log_dir: Path,
+               log_file: Path):
+    """The node in its own process; its output goes to `log_file` (appended) as well."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(log_dir),
                PYTHONUNBUFFERED="1",
                PYTHONPATH=os.pathsep.join([PRODUCT_PATH, os.environ.get("PYTHONPATH", "")]),
@@ -198,8 +205,14 @@ def start_node(a, domain: int, ns: str, transport: str, env_extra: dict, log_dir
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     log: list[str] = []
-    threading.Thread(target=lambda: [log.append(ln.rstrip()) for ln in proc.stdout],
-                     daemon=True).start()
+
+    def read():
+        with log_file.open("a") as f:
+            for ln in proc.stdout:
+                log.append(ln.rstrip())
+                f.write(ln)
+                f.flush()
+    threading.Thread(target=read, daemon=True).start()
     t0 = time.monotonic()
     while not any("ready:" in ln for ln in log):
         if proc.poll() is not None or time.monotonic() - t0 > a.startup_timeout:
@@ -350,11 +363,22 @@ def _main(argv) -> int:
             ns = f"/stream{os.getpid()}_{dds}_{transport}"
             proc = rx = None
             try:
+                log_file = out / f"node_{dds}_{transport}.log"
                 if not a.no_node:
-                    proc, log = start_node(a, domain, ns, transport, node_env, tmp / "ros_log")
+                    proc, log = start_node(a, domain, ns, transport, node_env, tmp / "ros_log",
+                                           log_file)
                     rx = Receiver(domain, ns)
                 for row in rows:
+                    if proc is not None and proc.poll() is not None:  # say so, start again
+                        tqdm.write(f"the node exited with status {proc.returncode} (its output: "
+                                   f"{log_file}); starting it again")
+                        proc, log = start_node(a, domain, ns, transport, node_env,
+                                               tmp / "ros_log", log_file)
                     r = measure(a, row, domain, ns, rx, pub_env, tmp)
+                    if proc is not None and proc.poll() is not None:
+                        tqdm.write(f"the node exited during {key(row)}: row not kept")
+                        bar.update(1)
+                        continue
                     with jsonl.open("a") as f:
                         f.write(json.dumps(r) + "\n")
                     done[key(r)] = r
