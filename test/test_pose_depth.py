@@ -9,6 +9,7 @@ encoder: the kept depths must match the rendered depth (never used by the sweep)
 poses give no depth rather than an error.
 """
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -110,3 +111,37 @@ def test_frames_at_one_position_get_no_depth():
     rec = recover_depth(still, encoder, "cpu", PoseDepthConfig(enabled=True), np.random.default_rng(0),
                         progress=False)
     assert rec.depths == [None] * 3 and rec.kept == 0
+
+
+def _neighbours_by_matrix(c2ws, k):
+    """The reference: every pair's distance and axis angle (an N x N matrix)."""
+    from acesel_ros.core.pose_depth import MAX_AXIS_DEG
+    C, z = c2ws[:, :3, 3], c2ws[:, :3, 2]
+    dist = np.linalg.norm(C[:, None] - C[None], axis=2)
+    cos = z @ z.T
+    out = []
+    for i in range(len(C)):
+        ok = (np.arange(len(C)) != i) & (cos[i] > np.cos(np.radians(MAX_AXIS_DEG))) \
+            & (dist[i] > 1e-9)
+        cand = np.nonzero(ok)[0]
+        out.append(cand[np.argsort(dist[i, cand], kind="stable")[:k]])
+    return out
+
+
+@pytest.mark.parametrize("n,k", [(1, 5), (7, 5), (300, 5), (400, 12)])
+def test_neighbour_sets_from_the_index_equal_the_all_pairs_answer(n, k):
+    from acesel_ros.core.geometry import make_pose
+    from acesel_ros.core.pose_depth import neighbour_sets
+    rng = np.random.default_rng(n)
+    poses = []
+    for i in range(n):
+        yaw = rng.uniform(-np.pi, np.pi) if i % 3 else 0.3  # a third look the same way
+        R = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+        c = rng.uniform(-5, 5, 3) if i % 10 else np.array([1.0, 0.0, 1.0])  # duplicates
+        poses.append(make_pose(R, c))
+    c2ws = np.stack(poses)
+    got, want = neighbour_sets(c2ws, k), _neighbours_by_matrix(c2ws, k)
+    assert len(got) == n
+    for g, w in zip(got, want):
+        assert g.tolist() == w.tolist()
+    assert n < 300 or sum(len(g) == k for g in got) > 0.9 * n

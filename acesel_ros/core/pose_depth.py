@@ -60,15 +60,37 @@ class RecoveredDepth:
 
 def neighbour_sets(c2ws: np.ndarray, k: int) -> list[np.ndarray]:
     """Per frame, its k nearest other frames by camera centre whose optical axis is within
-    MAX_AXIS_DEG of its own (fewer where fewer qualify)."""
-    C, z = c2ws[:, :3, 3], c2ws[:, :3, 2]
-    dist = np.linalg.norm(C[:, None] - C[None], axis=2)
-    cos = z @ z.T
-    out = []
-    for i in range(len(C)):
-        ok = (np.arange(len(C)) != i) & (cos[i] > np.cos(np.radians(MAX_AXIS_DEG))) & (dist[i] > 1e-9)
-        cand = np.nonzero(ok)[0]
-        out.append(cand[np.argsort(dist[i, cand], kind="stable")[:k]])
+    MAX_AXIS_DEG of its own (fewer where fewer qualify), nearest first (ties by index).
+
+    An exact index over the camera centres (faiss) proposes each frame's nearest candidates,
+    twice as many again until k of them qualify or all frames were proposed; distances are
+    then taken in float64, so no N x N matrix is ever made."""
+    import faiss
+
+    C, z = np.asarray(c2ws[:, :3, 3], np.float64), np.asarray(c2ws[:, :3, 2], np.float64)
+    n = len(C)
+    if n == 0 or k <= 0:
+        return [np.zeros(0, np.int64) for _ in range(n)]
+    index = faiss.IndexFlatL2(3)
+    index.add(np.ascontiguousarray(C, np.float32))
+    min_cos = np.cos(np.radians(MAX_AXIS_DEG))
+    out: list = [None] * n
+    todo, m = np.arange(n), min(n, max(4 * k + 1, 16))
+    while len(todo):
+        _, cand = index.search(np.ascontiguousarray(C[todo], np.float32), m)
+        again = []
+        for row, i in enumerate(todo):
+            c = cand[row][cand[row] >= 0]
+            d = np.linalg.norm(C[c] - C[i], axis=1)
+            ok = (c != i) & (z[c] @ z[i] > min_cos) & (d > 1e-9)
+            order = np.lexsort((c[ok], d[ok]))[:k]
+            found = c[ok][order]
+            # enough, and none that was not proposed could be nearer: done
+            if m >= n or (len(found) == k and d[ok][order][-1] < d.max() * (1 - 1e-6)):
+                out[i] = found.astype(np.int64)
+            else:
+                again.append(i)
+        todo, m = np.array(again, dtype=np.int64), min(n, 2 * m)
     return out
 
 
