@@ -281,7 +281,7 @@ def test_concurrency_and_retry_options(monkeypatch):
     assert done == ["a", "b", "c", "d"] and failed[0][1] == "RuntimeError: boom"
 
 
-def test_frames_digest_follows_names_poses_and_intrinsics(scene):
+def test_frames_digest_follows_names_poses_intrinsics_and_content(scene):
     from dataclasses import replace
 
     from acesel_ros.data.registry import read_frames
@@ -297,6 +297,12 @@ def test_frames_digest_follows_names_poses_and_intrinsics(scene):
     assert frames_digest([replace(frames[0], load_depth=None)] + frames[1:]) != base
     assert frames_digest([replace(frames[0], name="other")] + frames[1:]) != base
     assert frames_digest(frames[1:]) != base and frames_digest(frames[::-1]) != base
+    # the content: an image re-exported under the same name and pose, one pixel changed
+    img = frames[0].load_image().copy()
+    img.flat[0] ^= 1
+    assert frames_digest([replace(frames[0], load_image=lambda: img)] + frames[1:]) != base
+    depth = frames[0].load_depth() * 1.01
+    assert frames_digest([replace(frames[0], load_depth=lambda: depth)] + frames[1:]) != base
 
 
 def test_every_site_and_cli_module_imports_without_ray():

@@ -51,11 +51,17 @@ class SiteSummary:
 
 
 def frames_digest(frames: list[Frame]) -> str:
-    """sha256 of the frames' names, poses, intrinsics and whether they carry depth."""
+    """sha256 of the frames' names, poses, intrinsics and content: each image's pixels (and
+    depth's), as decoded, so that images re-exported under the same names and poses are new
+    frames whatever the input format."""
     h = hashlib.sha256()
     for f in frames:
         h.update(f.name.encode("utf-8") + b"\0" + (b"d" if f.load_depth is not None else b"-"))
         h.update(np.asarray(f.pose, dtype="<f8").tobytes() + np.asarray(f.K, dtype="<f8").tobytes())
+        for arr in (f.load_image(), f.load_depth() if f.load_depth is not None else None):
+            if arr is not None:
+                a = np.ascontiguousarray(arr)
+                h.update(f"{a.dtype.str}{a.shape}".encode() + a.tobytes())
     return h.hexdigest()
 
 
