@@ -170,6 +170,10 @@ def test_command_errors_are_one_line(scene, tmp_path, monkeypatch, capsys):
     assert rc == 2 and "--workers" in err
     rc, err = run("--workers", "2")
     assert rc == 2 and "--workers: site options given without --site" in err
+    rc, err = run("--up", "0,0,1")
+    assert rc == 2 and "--up: site options given without --site" in err
+    rc, err = run("--site", "--workers", "0", "--up", "0,0")
+    assert rc == 2 and "--up: expected three numbers X,Y,Z" in err and "\n" not in err
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     rc, err = run("--site", "--workers", "2")
     assert rc == 2 and "\n" not in err

@@ -9,7 +9,7 @@ import pytest
 
 from acesel_ros.core.config import PARTITION_BOUNDS, PartitionConfig, partition_config
 from acesel_ros.core.errors import ConfigError, InputError
-from acesel_ros.site.partition import horizontal_axes, partition, up_axis
+from acesel_ros.site.partition import WORLD_UP, horizontal_axes, parse_up, partition, up_axis
 
 
 def _walk(rng, n, lo=(0.0, 0.0), hi=(20.0, 12.0), z=1.5):
@@ -141,6 +141,36 @@ def test_up_axis_and_horizontal_axes():
         np.testing.assert_allclose(ax @ ax.T, np.eye(2), atol=1e-12)
         np.testing.assert_allclose(ax @ up, 0.0, atol=1e-12)
     np.testing.assert_allclose(horizontal_axes(np.array([0.0, 0.0, 1.0])), np.eye(3)[:2])
+
+
+def _pitched_drive(n=120, length=60.0, pitch_deg=20.0):
+    """A robot's camera pitched down along a one-way straight drive (x forward, z up), at a
+    constant height: camera-to-world poses in a REP 103 world."""
+    p = math.radians(pitch_deg)
+    # camera axes in the world: z forward and pitched down, y down, x right
+    fwd = np.array([math.cos(p), 0.0, -math.sin(p)])
+    down = np.array([-math.sin(p), 0.0, -math.cos(p)])
+    right = np.cross(down, fwd)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = np.stack([right, down, fwd], axis=1)
+    T[:, :3, 3] = np.column_stack([np.linspace(0, length, n), np.zeros(n), np.full(n, 1.2)])
+    return T
+
+
+def test_a_pitched_camera_tilts_the_guessed_up_and_the_world_up_keeps_one_floor():
+    T = _pitched_drive()
+    cfg = PartitionConfig(cell_size=20.0, overlap=1.0, min_frames=10)
+    guessed = partition(T[:, :3, 3], cfg, up_axis(T))
+    assert abs(math.degrees(math.acos(up_axis(T) @ WORLD_UP)) - 20.0) < 1e-6
+    assert len(set(guessed.floor_of_frame.tolist())) > 1  # the tilt cuts false floors
+    world = partition(T[:, :3, 3], cfg, WORLD_UP)
+    assert set(world.floor_of_frame.tolist()) == {0}
+    assert len(world.cells) == 3  # 60 m in squares of 20 m
+    np.testing.assert_allclose(parse_up("0,0,2"), WORLD_UP)
+    np.testing.assert_allclose(parse_up(" 0, -1 ,0"), [0.0, -1.0, 0.0])
+    for bad in ("0,0", "a,b,c", "0,0,0", "nan,0,1", ""):
+        with pytest.raises(InputError, match="--up: expected three numbers X,Y,Z"):
+            parse_up(bad, "--up")
 
 
 def test_bad_positions_are_refused():

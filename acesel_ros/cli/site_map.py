@@ -26,6 +26,9 @@ def add_site_arguments(p) -> None:
     g.add_argument("--workers", type=int, default=None, metavar="N",
                    help="cells mapped at once (default: one per CPU of the Ray cluster; 0: no "
                         "Ray, one cell after another in this process)")
+    g.add_argument("--up", default=None, metavar="X,Y,Z",
+                   help="the world's up axis, for the floors (default: z for a bag's poses, as "
+                        "REP 103 has it; else the cameras' mean up)")
     g.add_argument("--ray-address", default=None, metavar="A",
                    help="an existing Ray cluster (default: RAY_ADDRESS, else a local cluster of "
                         "this machine's cores)")
@@ -36,7 +39,7 @@ def site_flags_without_site(args) -> list[str]:
     if args.site:
         return []
     values = {"--cell-size": args.cell_size, "--overlap": args.overlap,
-              "--workers": args.workers, "--ray-address": args.ray_address}
+              "--workers": args.workers, "--ray-address": args.ray_address, "--up": args.up}
     return [flag for flag, v in values.items() if v is not None]
 
 
@@ -44,6 +47,7 @@ def run_site(args, overrides: dict) -> int:
     """Map args.input as the site folder args.output; 1 where a cell failed."""
     from ..site.cell_task import InputSpec
     from ..site.mapping import map_site
+    from ..site.partition import WORLD_UP, parse_up
     from ..site.runners import check_workers, require_ray
 
     values = {k: getattr(args, k) for k in FLAGS if getattr(args, k) is not None}
@@ -56,12 +60,16 @@ def run_site(args, overrides: dict) -> int:
         require_ray("--workers 0")  # only whether it is there
     if args.plots:
         raise InputError("--plots: a site's plot is its partition.png; not used with --site")
+    up = parse_up(args.up, "--up") if args.up is not None else None
     reader, options = input_options(args.input, args, "train", progress=not args.quiet)
+    if up is None and reader.name == "bag":
+        up = WORLD_UP  # poses from TF or a pose topic: a REP 103 world frame
     frames = reader.read(Path(args.input), options)
     spec = InputSpec(str(args.input), replace(options, progress=False, on_summary=None))
     say = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
     s = map_site(spec, args.output, args.preset, overrides, pcfg, workers=args.workers,
-                 ray_address=args.ray_address, encoder_path=args.encoder, frames=frames, log=say)
+                 ray_address=args.ray_address, encoder_path=args.encoder, frames=frames,
+                 up=up, log=say)
     where = "in this process" if s.workers == 0 else f"{s.workers} at once on Ray"
     print(f"site: {s.site} ({len(s.cells)} cells: {len(s.mapped)} mapped {where}, {len(s.kept)} "
           f"kept, {len(s.failed)} failed) from {s.frames} frames, preset {s.preset}; "

@@ -178,12 +178,13 @@ def _write_retrieval(out: Path, frames, cells: list[SiteCell], encoder_path, enc
 def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dict,
              partition_cfg: PartitionConfig, workers: Optional[int] = None,
              ray_address: Optional[str] = None, encoder_path=None,
-             frames: Optional[list[Frame]] = None,
+             frames: Optional[list[Frame]] = None, up: Optional[np.ndarray] = None,
              log: Callable[[str], None] = lambda line: None) -> SiteSummary:
     """Map the input of `input_spec` (or `frames`, read from it already) as the site folder
     `output_dir`. `workers`: tasks at once on Ray (None: the cluster's CPUs; 0: no Ray, one cell
     after another in this process); `ray_address` (or RAY_ADDRESS): an existing cluster instead
-    of a local one. Cells that fail twice are marked failed; the others finish."""
+    of a local one. `up`: the world's up axis for the floors (None: the cameras' mean up,
+    site/partition.py). Cells that fail twice are marked failed; the others finish."""
     from ..core.encoder import load_encoder
 
     t0 = time.perf_counter()
@@ -201,7 +202,7 @@ def map_site(input_spec: InputSpec, output_dir, preset_name: str, overrides: dic
     name = resolve_preset(preset_name)
     cfg = preset(name, **overrides)
     poses = np.stack([np.asarray(f.pose, dtype=np.float64) for f in frames])
-    part = partition(poses[:, :3, 3], partition_cfg, up_axis(poses))
+    part = partition(poses[:, :3, 3], partition_cfg, up_axis(poses) if up is None else up)
     _, enc_sha = load_encoder(encoder_path, "cpu")
     same_run = (old is not None and old.encoder_sha256 == enc_sha and old.preset == name
                 and old.config == _plain(cfg.to_dict()))

@@ -1,7 +1,8 @@
 """Camera positions -> the cells of a site.
 
-Heights are taken along the `up` axis (by default the mean of the cameras' up, -y of their
-axes; z where the poses are not known): floors are bands `floor_height` tall from the lowest
+Heights are taken along the `up` axis (given, e.g. `acesel-map --up`, or the world's z for
+poses from TF; else the mean of the cameras' up, -y of their axes, which a camera pitched the
+same way along a one-way drive tilts; z where the poses are not known): floors are bands `floor_height` tall from the lowest
 camera, and frames of different floors never share a cell. On each floor the horizontal
 positions are cut into cells: a grid of `cell_size` squares on a fixed origin, or k-means with
 one cell per occupied square. A cell with fewer than `min_frames` frames of its own (its core)
@@ -53,6 +54,22 @@ class Partition:
             for i in cell.frames:
                 out[int(i)].append(cell.name)
         return out
+
+
+WORLD_UP = np.array([0.0, 0.0, 1.0])  # REP 103: z up in map / odom / world frames
+
+
+def parse_up(text: str, what: str = "up") -> np.ndarray:
+    """'X,Y,Z' -> a unit up axis; InputError naming `what` for anything else."""
+    try:
+        v = np.array([float(x) for x in str(text).split(",")], dtype=np.float64)
+    except ValueError:
+        v = np.zeros(0)
+    n = float(np.linalg.norm(v)) if v.shape == (3,) and np.isfinite(v).all() else 0.0
+    if n < 1e-9:
+        raise InputError(f"{what}: expected three numbers X,Y,Z of a non-zero direction, got "
+                         f"{text!r}")
+    return v / n
 
 
 def up_axis(poses: Optional[np.ndarray]) -> np.ndarray:
