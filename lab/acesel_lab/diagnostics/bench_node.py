@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
 import tempfile
@@ -31,6 +30,8 @@ import numpy as np
 
 import acesel_ros
 from acesel_ros.cli.common import run_main
+
+from .bench_stream import stop_node
 
 # the node runs on the acesel_ros this process imports (a checkout or an install)
 PRODUCT_PATH = str(Path(acesel_ros.__file__).resolve().parents[1])
@@ -261,13 +262,7 @@ def _main(argv) -> int:
             rc = 1
     finally:
         stop.set()
-        if node.poll() is None:
-            node.send_signal(signal.SIGINT)
-            try:
-                node.wait(10)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node.wait(5)
+        stop_node(node)
         ex.shutdown(timeout_sec=1.0)
         client.destroy_node()
         rclpy.try_shutdown(context=ctx)

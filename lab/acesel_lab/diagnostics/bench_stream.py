@@ -222,6 +222,7 @@ def start_node(a, domain: int, ns: str, transport: str, env_extra: dict, log_dir
 
 
 def stop_node(proc) -> None:
+    """SIGINT, as a user stops the node; killed after 10 s."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
