@@ -3,8 +3,10 @@ retrieval picks the room's cell, a prior picks the cells around it, the loaded c
 their cap, one encoder serves every cell, and a bad cell or site is refused in one line."""
 from __future__ import annotations
 
+import csv
 import json
 import shutil
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -17,6 +19,7 @@ from acesel_ros.core.mapcheck import check_map
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.site import localizer as site_localizer
 from acesel_ros.site.localizer import SiteLocalizer, SiteResult
+from acesel_ros.site.manifest import read_site
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
     f"default encoder weights {DEFAULT_WEIGHTS.name} not built yet"))
@@ -32,6 +35,29 @@ def queries(tiny_site):
 
 def _loc(tiny_site, **kw):
     return SiteLocalizer(tiny_site.site, device="cpu", **kw)
+
+
+def _cell_holding(site, position, margin=0.0) -> str:
+    """The one done cell whose camera bounds (grown by `margin`) hold `position`."""
+    m = read_site(site)
+    p = np.asarray(position, dtype=np.float64)
+    inside = [c.name for c in m.cells if c.status == "done"
+              and np.all(np.asarray(c.bounds_min) - margin <= p)
+              and np.all(p <= np.asarray(c.bounds_max) + margin)]
+    assert len(inside) == 1, (position, inside)
+    return inside[0]
+
+
+def _best_cell_by_appearance(loc, f, cells) -> str:
+    """Of `cells`, the one holding the mapping frame whose descriptor is nearest the query's
+    (computed here from the descriptors, not by the index's ranking)."""
+    idx = loc.retrieval
+    grey, _ = core_localizer.query_image(f.load_image(), f.K, idx.image_height)
+    d = idx.describe(core_localizer.encode_query(loc.encoder, grey, loc.device))
+    want = {idx.cell_names.index(c) for c in cells}
+    held = [i for i in range(idx.frames) if want & set(idx.frame_cells[i].tolist())]
+    best = max(held, key=lambda i: float(idx.descriptors[i] @ d))
+    return next(idx.cell_names[c] for c in idx.frame_cells[best] if int(c) in want)
 
 
 def test_without_a_prior_retrieval_finds_each_rooms_cell_and_the_pose(tiny_site, queries):
@@ -167,15 +193,24 @@ def test_a_broken_cell_map_is_set_aside_and_the_other_cells_go_on(tiny_site, que
     assert loc.broken["c001"].startswith(want)
     values = dict(loc.diagnostic_values())
     assert values["cells_broken"] == "1" and "c001" in values["last_cell_error"]
-    # not tried again: retrieval goes to the next cell
+    # not tried again: retrieval goes to the room's nearest look-alike among the others, whose
+    # map gives no confident pose for an image of another room
     r = loc.localize(f.load_image(), f.K)
-    assert r.cells_tried == ("c000",) or r.cells_tried == ("c002",)
-    g = queries[2][0]
-    r = loc.localize(g.load_image(), g.K)
-    assert r.ok and r.cell == "c002"
+    assert r.cells_tried == (_best_cell_by_appearance(loc, f, ["c000", "c002"]),), r.cells_tried
+    assert not r.ok and r.pose is None, (r.cell, r.inliers)
+    assert list(loc.broken) == ["c001"] and loc.counters().loads == 1
+    # the other rooms' images: each in the cell whose region holds the true camera, accurately
+    for room in (2, 0):
+        g = queries[room][0]
+        r = loc.localize(g.load_image(), g.K)
+        want = _cell_holding(site, g.pose[:3, 3], loc.margin)
+        assert want == tiny_site.cells[room] and r.cells_tried == (want,)
+        assert r.ok and r.cell == want, (g.name, r.cell, r.inliers)
+        rot_deg, trans_m = pose_error(r.pose, g.pose)
+        assert trans_m < 0.1 and rot_deg < 2.0, (g.name, rot_deg, trans_m)
     assert values["site_cells"] == "3"
-    assert set(loc.loaded_cells()) <= {"c000", "c002"}
-    assert loc.counters().loads == len(loc.loaded_cells())  # the broken one never counts
+    assert loc.loaded_cells() == ("c002", "c000")
+    assert loc.counters().loads == 2  # the broken one never counts
 
 
 def test_bad_sites_and_bad_queries_are_refused_in_one_line(tiny_site, tmp_path):
@@ -230,20 +265,52 @@ def test_the_commands_take_a_site_folder(tiny_site, tmp_path):
     cell; a broken site is exit status 2 with one line."""
     from mapped_scene import run_cli
 
+    truth = {f.name: f.pose for f in read_ace_folder(tiny_site.scene, "test")}
+
+    def localized_in_their_rooms(csv_path) -> list[str]:
+        """The CSV's rows are every query in order; each pose lies in the region of the cell of
+        its room, near the true camera. Returns, per pose, that cell."""
+        rows = list(csv.DictReader(csv_path.open()))
+        assert [row["name"] for row in rows] == list(truth)
+        cells = []
+        for row in rows:
+            if row["ok"] != "1":
+                assert row["tx"] == "", row
+                continue
+            t = np.array([float(row[k]) for k in ("tx", "ty", "tz")])
+            cell = tiny_site.cells[tiny_site.room_of(row["name"])]
+            assert _cell_holding(tiny_site.site, t, margin=1.0) == cell, row
+            assert np.linalg.norm(t - truth[row["name"]][:3, 3]) < 0.1, row
+            cells.append(cell)
+        assert len(cells) >= 16, rows
+        return cells
+
+    def site_line(cells) -> str:
+        per_cell = Counter(cells)
+        counts = ", ".join(f"{c} {per_cell[c]}" for c in tiny_site.cells if per_cell[c])
+        return f"site: poses per cell: {counts}; 3 cell loads, 0 evictions"  # no cell evicted
+
     out = tmp_path / "poses.csv"
     r = run_cli("localize", tiny_site.scene, "--map", tiny_site.site, "--output", out,
                 "--device", "cpu", "--quiet", timeout=600)
     assert r.returncode == 0, r.stderr
-    rows = out.read_text().splitlines()
-    assert len(rows) == 1 + 18 and sum(line.split(",")[1] == "1" for line in rows[1:]) >= 16
-    assert "localized" in r.stdout and "site: poses per cell: c000 " in r.stdout, r.stdout
+    cells = localized_in_their_rooms(out)
+    lines = r.stdout.splitlines()
+    assert len(lines) == 2 and lines[0].startswith(f"localized {len(cells)}/18 images, "), lines
+    assert lines[1] == site_line(cells), lines
     r = run_cli("evaluate", tiny_site.scene, "--map", tiny_site.site, "--device", "cpu",
                 "--output", tmp_path / "eval.csv", "--quiet", timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "| frames localized |" in r.stdout and "c001" in r.stdout and "c002" in r.stdout
-    lines = (tmp_path / "eval.csv").read_text().splitlines()
-    cm = [float(line.split(",")[-1]) for line in lines[1:] if line.split(",")[1] == "1"]
-    assert len(cm) >= 16 and np.median(cm) < 10.0, cm
+    cells = localized_in_their_rooms(tmp_path / "eval.csv")
+    lines = r.stdout.splitlines()
+    assert f"| frames localized | {len(cells)}/18 |" in lines, r.stdout
+    assert [ln for ln in lines if ln.startswith("site:")] == [site_line(cells)], r.stdout
+    scored = [row for row in csv.DictReader((tmp_path / "eval.csv").open()) if row["ok"] == "1"]
+    for row in scored:  # each error is that of the pose written beside it
+        t = np.array([float(row[k]) for k in ("tx", "ty", "tz")])
+        err = 100 * np.linalg.norm(t - truth[row["name"]][:3, 3])
+        assert float(row["trans_err_cm"]) == pytest.approx(err, abs=0.01), row
+    assert np.median([float(row["trans_err_cm"]) for row in scored]) < 10.0
     bad = tmp_path / "bad"
     shutil.copytree(tiny_site.site, bad)
     (bad / "site.json").write_text('{"format": "acesel-site", "format_version": 9}')

@@ -1,17 +1,19 @@
-"""site/manifest.py: a site is untrusted input. A mapped site passes read_site and check_site;
-each crafted manifest is refused with one line naming site.json, the cell and the field."""
+"""site/manifest.py: a site is untrusted input. A mapped site passes read_site and check_site
+and its manifest names the retrieval file of the cells' frames; each crafted manifest is refused
+with one line naming site.json, the cell and the field."""
 from __future__ import annotations
 
 import json
 import os
 import shutil
 
+import numpy as np
 import pytest
 
 from acesel_ros.core.config import partition_config
 from acesel_ros.site.cell_task import InputSpec
-from acesel_ros.site.manifest import (MAX_CELLS, SiteFormatError, check_site, is_site, read_site,
-                                      write_site)
+from acesel_ros.site.manifest import (MAX_CELLS, RETRIEVAL_FILE, SiteFormatError, check_site,
+                                      is_site, read_site, write_site)
 from acesel_ros.site.mapping import map_site
 from site_scene import CELL_SIZE, OVERLAP, SCHEDULE, corridor_scene
 
@@ -54,7 +56,7 @@ def test_a_mapped_site_passes_and_round_trips(site, copy):
     m = check_site(site)
     assert [c.name for c in m.cells] == ["c000", "c001"]
     assert all(c.status == "done" and c.time_s is not None for c in m.cells)
-    assert m.retrieval is None or (site / m.retrieval).is_file()
+    assert m.retrieval == RETRIEVAL_FILE and (site / m.retrieval).is_file()
     assert m.map_path(m.cells[0]) == site / "cells" / "c000.acesel"
     assert set(m.cells[0].core_frames) <= set(m.cells[0].frames)
     assert set(m.cells[0].frames) & set(m.cells[1].frames), "the overlap is shared"
@@ -64,6 +66,37 @@ def test_a_mapped_site_passes_and_round_trips(site, copy):
     assert (folder / "site.json").read_text() == (site / "site.json").read_text()
     again = read_site(folder / "site.json")
     assert again == m and again.folder == folder
+
+
+def test_the_retrieval_file_the_manifest_names_holds_every_frame_of_the_cells(site):
+    """Its frames (in name order) are the cells' frames: their camera centres, the cells that
+    hold each (both for the overlap) and descriptors that find the frame itself."""
+    import torch
+
+    from acesel_ros.core.encoder import load_encoder
+    from acesel_ros.core.localizer import encode_query, query_image
+    from acesel_ros.data.registry import read_frames
+    from acesel_ros.site.retrieval import RetrievalIndex
+
+    m = check_site(site)
+    idx = RetrievalIndex.load(site / m.retrieval, [c.name for c in m.cells], m.encoder_sha256)
+    frames = {f.name: f for f in read_frames(str(site.parent / "scene"))}
+    names = sorted({n for c in m.cells for n in c.frames})
+    assert len(names) == len(frames) == idx.frames
+    assert idx.image_height == SCHEDULE["image_height"]
+    np.testing.assert_allclose(idx.centres, [frames[n].pose[:3, 3] for n in names], atol=1e-5)
+    holders = [sorted(c.name for c in m.cells if n in c.frames) for n in names]
+    assert [sorted(idx.cell_names[j] for j in cells) for cells in idx.frame_cells] == holders
+    assert sum(len(h) == 2 for h in holders) == len(set(m.cells[0].frames) & set(m.cells[1].frames))
+    enc, _ = load_encoder(None, "cpu")
+    for c in m.cells:
+        own = [n for n in c.core_frames if len(holders[names.index(n)]) == 1]
+        f = frames[own[len(own) // 2]]
+        grey, _ = query_image(f.load_image(), f.K, idx.image_height)
+        d = idx.describe(encode_query(enc, grey, torch.device("cpu")))
+        i = names.index(f.name)
+        assert float(idx.descriptors[i] @ d) > 0.999, (c.name, f.name)  # the frame finds itself
+        assert idx.top_cells(d, 1)[0][0] == c.name, (c.name, f.name)
 
 
 def test_paths_outside_the_site_are_refused(copy, tmp_path):

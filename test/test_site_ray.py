@@ -1,7 +1,8 @@
 """Sites mapped on real Ray clusters: a local one (`ray.init(num_cpus=2)`), whose first attempt
 at one cell is killed partway (the tests' own task wrapper, cell_kill.py), and a head and a
 worker node started as processes of their own, reached through `acesel-map --site
---ray-address`. The module runs on one xdist worker."""
+--ray-address`, each node running one of the cells (Ray's own task events say where each task
+ran). The module runs on one xdist worker."""
 from __future__ import annotations
 
 import os
@@ -143,9 +144,36 @@ def _stop(nodes: list[subprocess.Popen]) -> None:
             time.sleep(0.5)
 
 
+def _cell_task_runs(address: str) -> tuple[dict, set]:
+    """Where the cluster at `address` ran the cell tasks, from Ray's own task events (the GCS's,
+    read through ray._private.state: the dashboard's state API is not installed; the site extra
+    pins Ray): (task id, attempt) -> (node id, worker pid) of every attempt of run_cell that
+    started, and the ids of the cluster's live nodes."""
+    from ray._private.state import state
+
+    ray.init(address=address, log_to_driver=False, logging_level="WARNING")
+    try:
+        nodes = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
+        deadline = time.time() + 30  # the workers report their events every second
+        while True:
+            runs = {}
+            for e in state._get_all_task_events():
+                if e.task_info.func_or_class_name.rsplit(".", 1)[-1] != "run_cell":
+                    continue
+                u = e.state_updates
+                if u.node_id:
+                    runs[(e.task_id.hex(), e.attempt_number)] = (u.node_id.hex(), u.worker_pid)
+            if len(runs) >= 2 or time.time() > deadline:
+                return runs, nodes
+            time.sleep(1)
+    finally:
+        ray.shutdown()
+
+
 def test_a_head_and_a_worker_node_map_through_ray_address(scene, tmp_path):
     """Two nodes of 1 CPU each (Ray keeps its own reachable address for the head even when
-    given 127.0.0.1); the two cells run at once, so one on each node."""
+    given 127.0.0.1); the two cells run at once, one on each node: Ray's task events name the
+    node and worker of each cell task."""
     port = _free_port()
     address = f"127.0.0.1:{port}"
     temp_dir = tempfile.mkdtemp(prefix="acesel-ray-", dir="/tmp")  # short: Ray's socket paths
@@ -169,6 +197,12 @@ def test_a_head_and_a_worker_node_map_through_ray_address(scene, tmp_path):
         assert "2 cells: 2 mapped 2 at once on Ray, 0 kept, 0 failed" in r.stdout, r.stdout
         m = check_site(site)
         assert [c.status for c in m.cells] == ["done", "done"]
+        runs, cluster = _cell_task_runs(address)
+        assert len(cluster) == 2, cluster
+        # one attempt per cell (none failed), each on a node of its own: both nodes mapped
+        assert len(runs) == 2 and all(attempt == 0 for _, attempt in runs), runs
+        assert {node for node, _ in runs.values()} == cluster, (runs, cluster)
+        assert all(pid > 0 for _, pid in runs.values()), runs
     finally:
         _stop(nodes)
         shutil.rmtree(temp_dir, ignore_errors=True)
