@@ -127,3 +127,30 @@ def test_debug_image_shows_the_verdict(tmp_path):
             return text[:, 1].max() - text[:, 0].max()  # green minus red of the text
 
         assert band_colour(published) > 100 and band_colour(refused) < -100
+
+
+def test_the_spin_loop_survives_a_subscription_destroyed_while_it_builds_the_wait_set():
+    """rclpy raises InvalidHandle from spin_once when a callback destroyed a subscription
+    (the inputs following the publishers' QoS) while the spinning thread added it to the next
+    wait set; the node's process must go on spinning, not exit."""
+    from rclpy.exceptions import InvalidHandle
+
+    from acesel_ros.ros.process import spin_until_finalized
+
+    class Node:
+        finalized = False
+
+    class Executor:
+        def __init__(self):
+            self.calls = 0
+
+        def spin_once(self, timeout_sec):
+            self.calls += 1
+            if self.calls in (2, 3):
+                raise InvalidHandle("cannot use Destroyable because destruction was requested")
+            if self.calls == 6:
+                node.finalized = True
+
+    node, ex = Node(), Executor()
+    spin_until_finalized(ex, node, lambda: True)
+    assert ex.calls == 6 and node.finalized

@@ -12,6 +12,7 @@ import sys
 from typing import Any, Callable, Optional, Protocol
 
 import rclpy
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 
@@ -99,8 +100,7 @@ def run(make_node: NodeFactory, argv=None) -> int:
                                    "(autostart is false)")
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
-        while rclpy.ok() and not node.finalized:
-            executor.spin_once(timeout_sec=0.2)
+        spin_until_finalized(executor, node, rclpy.ok)
         executor.shutdown(timeout_sec=2.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -109,6 +109,18 @@ def run(make_node: NodeFactory, argv=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def spin_until_finalized(executor, node, ok: Callable[[], bool]) -> None:
+    """Spin while `ok()` and the node is not finalized. A subscription that a callback
+    destroys (the inputs' QoS following the publishers, a lifecycle transition) while this
+    thread adds it to the next wait set makes rclpy raise InvalidHandle here, before any
+    callback was taken: the executor then builds its wait set again."""
+    while ok() and not node.finalized:
+        try:
+            executor.spin_once(timeout_sec=0.2)
+        except InvalidHandle:
+            continue
 
 
 def autostart_node(node: ManagedNode) -> Optional[str]:
