@@ -29,11 +29,13 @@ def test_auto_subscribes_reliable_to_a_reliable_publisher(tmp_path):
         assert _qos(client, "camera_info_qos", want="reliable").startswith("reliable"), \
             last_diag_values(client)
         assert proc.wait_log("now subscribed reliable", 5), proc.log
-        # and frames still flow after the switch: a pose for a frame sent once
+        # and frames still flow after the switch (sent again until the new subscription has
+        # matched: a reliable, volatile sample sent before that is not for it)
         t = stamp(300)
-        client.info_pub.publish(camera_info_msg(K, W, H))
-        client.image_pub.publish(image_msg(grey(150, 3), "mono8", t))
-        assert wait_until(lambda: stamp_to_ns(t) in client.stamps_ns(), 5), proc.log
+        msgs = [(client.info_pub, camera_info_msg(K, W, H)),
+                (client.image_pub, image_msg(grey(150, 3), "mono8", t))]
+        assert client.publish_until(msgs, lambda: stamp_to_ns(t) in client.stamps_ns(), 10,
+                                    period=0.5), proc.log
 
 
 def test_auto_stays_best_effort_for_a_best_effort_publisher(tmp_path):

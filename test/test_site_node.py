@@ -59,6 +59,16 @@ def _diag(client) -> dict:
     return {} if st is None else {kv.key: kv.value for kv in st.values}
 
 
+
+def _drive(coroutine, poll_s: float = 0.01):
+    """Run a coroutine callback (~/relocalize) to its end, as the executor would."""
+    while True:
+        try:
+            coroutine.send(None)
+        except StopIteration as done:
+            return done.value
+        time.sleep(poll_s)
+
 def test_the_node_follows_a_walk_from_one_cell_into_the_next(tiny_site, walk, tmp_path):
     ns = unique_namespace()
     cmd = [sys.executable, "-m", "acesel_ros.ros.localizer_node", "--ros-args", "-r",
@@ -171,7 +181,7 @@ def test_the_published_pose_is_the_prior_and_relocalize_clears_it(site_node, wal
     assert values["active_cell"] == "c000" and values["cell_loads"] == "1"
     assert values["queries_by_prior"] == "1" and values["queries_by_retrieval"] == "1"
     # ~/relocalize: no prior, so the next query searches the whole site
-    response = node._on_relocalize(Trigger.Request(), Trigger.Response())
+    response = _drive(node._on_relocalize(Trigger.Request(), Trigger.Response()))
     assert response.success is False and "no pose passed the gate" in response.message
     assert loc.prior is None
     _process(node, walk[2], 12)

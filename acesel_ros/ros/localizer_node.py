@@ -164,10 +164,12 @@ class LocalizerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.create_timer(1.0, self._publish_diagnostics)
-        # waits up to relocalize_timeout_s: its own (reentrant) group, so that the default
-        # group (images, lifecycle, parameters, diagnostics) keeps running meanwhile
+        # a coroutine that waits up to relocalize_timeout_s: its own (reentrant) group, so
+        # that the other callbacks keep running meanwhile
         self.create_service(Trigger, "~/relocalize", self._on_relocalize,
                             callback_group=ReentrantCallbackGroup())
+        # the inputs' callbacks only count and hand over (thread-safe): their own group
+        self._input_group = ReentrantCallbackGroup()
         refuse_unavailable_transitions(self, self.get_logger().warning)
 
     def _release(self) -> None:
@@ -305,7 +307,8 @@ class LocalizerNode(LifecycleNode):
             msg_type, callback = Image, lambda m: self._on_image(m, False)
         sub = self.create_subscription(msg_type, topic, callback,
                                        image_qos.profile(choice, depth),
-                                       qos_overriding_options=overriding)
+                                       qos_overriding_options=overriding,
+                                       callback_group=self._input_group)
         self._subscriptions_made.append(sub)
         self._inputs[name] = (sub, choice)
 
@@ -427,7 +430,7 @@ class LocalizerNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     # ----- ~/relocalize -----
-    def _on_relocalize(self, request, response):
+    async def _on_relocalize(self, request, response):
         cfg = self.config
         if not self._active or cfg is None:
             refusal = (f"not relocalizing: the node is {self.state}, not active "
@@ -448,7 +451,7 @@ class LocalizerNode(LifecycleNode):
         self._clear_prior()  # a site: the next query searches every cell
         timeout = cfg.relocalize_timeout_s
         before = self.stats.totals["processed"]
-        answer = self._requests.wait(req, timeout)
+        answer = await self._requests.wait_async(req, timeout)
         if answer is None:
             n = self.stats.totals["processed"] - before
             last = f"; last: {self._last_verdict}" if n and self._last_verdict else ""

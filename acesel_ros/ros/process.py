@@ -13,7 +13,7 @@ from typing import Any, Callable, Optional, Protocol
 
 import rclpy
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 
 from ..core.errors import InputError
@@ -98,7 +98,12 @@ def run(make_node: NodeFactory, argv=None) -> int:
         else:
             node.get_logger().info("unconfigured, waiting for a lifecycle manager "
                                    "(autostart is false)")
-        executor = MultiThreadedExecutor(num_threads=4)
+        # One thread: it takes each sample as soon as it is ready and runs the callback at
+        # once (they only count and hand over; inference has a thread of its own, and
+        # ~/relocalize waits as a coroutine). A MultiThreadedExecutor, measured side by side
+        # on 640x480 at 15-30 Hz, spun its own thread at a full core and starved the
+        # inference thread of the GIL: 0.75-2.5 localizations a second against 5.
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_until_finalized(executor, node, rclpy.ok)
         executor.shutdown(timeout_sec=2.0)

@@ -1,8 +1,9 @@
 """Relocalization requests (`~/relocalize`) waiting for the next pose that passes the gate.
 
-A service callback opens a request and waits on it (on its own executor thread, so the node
-keeps spinning); the inference worker answers every open request once a pose from an image
-received after the request passed the gate. Pure Python (no rclpy)."""
+A service callback opens a request and waits on it as a coroutine (`wait_async`: the executor
+goes on spinning between its looks, on its one thread); the inference worker answers every
+open request once a pose from an image received after the request passed the gate. Pure
+Python (no rclpy)."""
 from __future__ import annotations
 
 import threading
@@ -23,6 +24,13 @@ class _Request:
         self.since = since
         self.done = threading.Event()
         self.answer: Optional[Answer] = None
+
+
+class _NextSpin:
+    """Awaitable that suspends a coroutine until the executor resumes its task."""
+
+    def __await__(self):
+        yield
 
 
 class RelocalizeRequests:
@@ -61,6 +69,15 @@ class RelocalizeRequests:
             r.answer = Answer(False, message)
             r.done.set()
         return len(done)
+
+    async def wait_async(self, req: _Request, timeout: float) -> Optional[Answer]:
+        """`wait` for a coroutine callback: between looks it gives the executor back (a bare
+        yield; rclpy resumes a pending task at each of its wake-ups, at least every spin
+        timeout), so the node's other callbacks run meanwhile."""
+        deadline = self._clock() + timeout
+        while not req.done.is_set() and self._clock() < deadline:
+            await _NextSpin()
+        return self.wait(req, 0.0)
 
     def wait(self, req: _Request, timeout: float) -> Optional[Answer]:
         """The answer, or None after `timeout` seconds (the request is then closed)."""
