@@ -392,13 +392,17 @@ def _main(argv) -> int:
                 if proc is not None:
                     stop_node(proc)
     bar.close()
-    wanted = [done[key(r)] for r in rows_of(a) if key(r) in done]
-    write_table(wanted, out / "stream.md")
-    plot(wanted, out / "stream.png")
+    return summarise([done[key(r)] for r in rows_of(a) if key(r) in done], out, jsonl)
+
+
+def summarise(rows: list[dict], out: Path, jsonl: Path) -> int:
+    """The table (printed and OUT/stream.md) and the plot of `rows`; 0 if any row was kept."""
+    write_table(rows, out / "stream.md")
+    plot(rows, out / "stream.png")
     print((out / "stream.md").read_text())
-    print(f"rows: {len(wanted)}; table {out / 'stream.md'}, plot {out / 'stream.png'}, "
+    print(f"rows: {len(rows)}; table {out / 'stream.md'}, plot {out / 'stream.png'}, "
           f"data {jsonl}")
-    return 0
+    return 0 if rows else 1
 
 
 def main(argv=None) -> int:
