@@ -123,8 +123,8 @@ def per_frame_errors(names: list[str], rot_deg: np.ndarray, trans_m: np.ndarray,
     x = np.arange(n)
     for a, vals, unit, k in ((ax[0], 100 * np.asarray(trans_m, float), "cm", 0),
                              (ax[1], np.asarray(rot_deg, float), "deg", 1)):
-        ok = np.isfinite(vals)
-        top = max(float(np.nanmax(vals)) if ok.any() else 1.0, max(b[k] for b in bounds)) * 3
+        ok = np.isfinite(vals)  # a frame not localized has an infinite (or NaN) error
+        top = max(float(vals[ok].max()) if ok.any() else 1.0, max(b[k] for b in bounds)) * 3
         a.bar(x[ok], np.maximum(vals[ok], 1e-3), color="tab:blue")
         a.bar(x[~ok], top, color="lightgrey")
         for i in x[~ok]:
