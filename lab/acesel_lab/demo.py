@@ -19,7 +19,7 @@ from acesel_ros.core.config import DEFAULT_PRESET
 from acesel_ros.core.atomic import atomic_dir
 
 
-DEMO_MINUTES = 2.5
+DEMO_MINUTES = 3.5
 
 
 def build_parser():
