@@ -168,8 +168,16 @@ def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map,
         assert proc.wait_log("ready:", 90), proc.log
         client = Client(ns, reliable=True)
         assert client.wait_subscribers(15), proc.log
-        assert proc.wait_log("now subscribed reliable", 10), proc.log  # auto follows us
-        time.sleep(1.5)  # camera_info's subscription follows within a second too
+        # image_qos auto follows us on both inputs (camera_info's publisher may be discovered
+        # a check later than the image's); then the new subscriptions match
+        def both_reliable():
+            with client.lock:
+                st = client.diagnostics[-1] if client.diagnostics else None
+            values = {kv.key: kv.value for kv in st.values} if st else {}
+            return all(values.get(k, "").startswith("reliable")
+                       for k in ("image_qos", "camera_info_qos"))
+        assert wait_until(both_reliable, 15), proc.log
+        time.sleep(1.0)
         sent = {}
         t_next = time.monotonic()
         for i, (name, img, K) in enumerate(frames):
@@ -190,7 +198,8 @@ def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map,
         assert int(diag["images_received"]) >= 0.95 * len(frames), (diag, proc.log)
         assert diag["image_qos"].startswith("reliable"), diag
         missing = sorted(sent[s] for s in want - set(poses))
-        assert not missing, (missing, diag, proc.log)
+        qos_lines = [ln for ln in proc.lines if "subscribed" in ln or "QoS" in ln]
+        assert not missing, (missing, diag, qos_lines, proc.log[-3000:])
         extra = sorted(sent[s] for s in set(poses) - want)
         assert not extra, f"the node localized frames the CLI did not: {extra}"
         for s, m in poses.items():

@@ -243,6 +243,7 @@ def test_wheel_declares_only_acesel_commands(wheel):
     data = {n.split(".data/data/", 1)[1] for n in names if ".data/data/" in n}
     assert data == {"share/ament_index/resource_index/packages/acesel_ros",
                     "share/acesel_ros/package.xml", "share/acesel_ros/config/localizer.yaml",
+                    "share/acesel_ros/config/fastdds_shm.xml",
                     "share/acesel_ros/launch/localizer.launch.py"}
 
 
