@@ -251,7 +251,9 @@ class LocalizerNode(LifecycleNode):
             "/compressed" if cfg.image_transport == "compressed" else "")
         self._info_topic = self.resolve_topic_name("camera_info")
         self._loss = TransportLoss()
-        for name in ("image", "camera_info"):
+        # camera_info first: the executor serves ready subscriptions in the order they were
+        # made, so a frame's camera_info is read before its image when both are ready
+        for name in ("camera_info", "image"):
             self._subscribe_input(name, self._input_choice(name))
         self._input_timer = self.create_timer(INPUT_CHECK_S, self._check_inputs)
         prior = ""
@@ -324,7 +326,7 @@ class LocalizerNode(LifecycleNode):
         warn when images arrive at well under camera_info's rate."""
         if not self._active or self.config is None:
             return
-        for name in ("image", "camera_info"):
+        for name in ("camera_info", "image"):  # the order they are served in
             got = self._inputs.get(name)
             if got is None or self.config.image_qos != "auto":
                 continue
