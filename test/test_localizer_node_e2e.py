@@ -178,6 +178,14 @@ def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map,
                        for k in ("image_qos", "camera_info_qos"))
         assert wait_until(both_reliable, 15), proc.log
         time.sleep(1.0)
+        # one frame before the counted ones: the node's first camera_info can come after
+        # the first image it serves, which it then drops (no camera_info yet)
+        name0, img0, K0 = frames[0]
+        info0 = camera_info_msg(K0, img0.shape[1], img0.shape[0], d=[0.0] * 5)
+        info0.header.stamp = stamp(6999)
+        client.info_pub.publish(info0)
+        client.image_pub.publish(image_msg(img0, "rgb8", stamp(6999)))
+        time.sleep(1.0)
         sent = {}
         t_next = time.monotonic()
         for i, (name, img, K) in enumerate(frames):
@@ -197,7 +205,8 @@ def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map,
         wait_until(lambda: want <= set(client.stamps_ns()), 20)
         time.sleep(1.5)  # a diagnostics period, for the counters
         with client.lock:
-            poses = {stamp_to_ns(m.header.stamp): m for m in client.poses}
+            poses = {stamp_to_ns(m.header.stamp): m for m in client.poses
+                     if stamp_to_ns(m.header.stamp) in sent}
             diag = {kv.key: kv.value for kv in client.diagnostics[-1].values}
         assert int(diag["images_received"]) >= 0.95 * len(frames), (diag, proc.log)
         assert diag["image_qos"].startswith("reliable"), diag
