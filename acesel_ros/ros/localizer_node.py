@@ -35,7 +35,7 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
@@ -168,8 +168,6 @@ class LocalizerNode(LifecycleNode):
         # that the other callbacks keep running meanwhile
         self.create_service(Trigger, "~/relocalize", self._on_relocalize,
                             callback_group=ReentrantCallbackGroup())
-        # the inputs' callbacks only count and hand over (thread-safe): their own group
-        self._input_group = ReentrantCallbackGroup()
         refuse_unavailable_transitions(self, self.get_logger().warning)
 
     def _release(self) -> None:
@@ -276,16 +274,15 @@ class LocalizerNode(LifecycleNode):
     def _input_topic(self, name: str) -> str:
         return self._image_topic if name == "image" else self._info_topic
 
-    def _overrides(self, name: str):
-        """The policies of input `name` that qos_overrides.* parameters set."""
-        given = getattr(self, "_parameter_overrides", {})  # --ros-args / params file values
-        return image_qos.overridden(self._input_topic(name), given)
+    def _given_parameters(self) -> dict:
+        """The parameter values given at start (--ros-args, params files)."""
+        return getattr(self, "_parameter_overrides", {})
 
     def _input_choice(self, name: str) -> image_qos.QosChoice:
         """Reliable or best effort for input `name`, by image_qos and the topic's publishers
         (a reliability override: what it says)."""
-        from rclpy.qos import QoSPolicyKind
-        if QoSPolicyKind.RELIABILITY in self._overrides(name):
+        if QoSPolicyKind.RELIABILITY in image_qos.overridden(self._input_topic(name),
+                                                             self._given_parameters()):
             return image_qos.QosChoice(False, "qos_overrides")  # the override decides
         offered = [info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                    for info in self.get_publishers_info_by_topic(self._input_topic(name))]
@@ -300,7 +297,7 @@ class LocalizerNode(LifecycleNode):
             self._subscriptions_made.remove(old[0])
         topic = self._input_topic(name)
         depth = image_qos.IMAGE_DEPTH if name == "image" else image_qos.INFO_DEPTH
-        overriding = image_qos.overriding_options(topic, getattr(self, "_parameter_overrides", {}))
+        overriding = image_qos.overriding_options(topic, self._given_parameters())
         if name == "camera_info":
             msg_type, callback = CameraInfo, self._on_camera_info
         elif self.config.image_transport == "compressed":
@@ -309,8 +306,7 @@ class LocalizerNode(LifecycleNode):
             msg_type, callback = Image, lambda m: self._on_image(m, False)
         sub = self.create_subscription(msg_type, topic, callback,
                                        image_qos.profile(choice, depth),
-                                       qos_overriding_options=overriding,
-                                       callback_group=self._input_group)
+                                       qos_overriding_options=overriding)
         self._subscriptions_made.append(sub)
         self._inputs[name] = (sub, choice)
 
