@@ -178,14 +178,15 @@ def test_reliable_640x480_stream_each_frame_sent_once_matches_the_cli(scene_map,
                        for k in ("image_qos", "camera_info_qos"))
         assert wait_until(both_reliable, 15), proc.log
         time.sleep(1.0)
-        # one frame before the counted ones: the node's first camera_info can come after
-        # the first image it serves, which it then drops (no camera_info yet)
+        # the stream is flowing before the counted frames: an uncounted frame, sent until
+        # its pose comes (on a loaded machine the re-made camera_info subscription can match
+        # seconds after the image's, and an image with no camera_info yet is dropped)
         name0, img0, K0 = frames[0]
         info0 = camera_info_msg(K0, img0.shape[1], img0.shape[0], d=[0.0] * 5)
         info0.header.stamp = stamp(6999)
-        client.info_pub.publish(info0)
-        client.image_pub.publish(image_msg(img0, "rgb8", stamp(6999)))
-        time.sleep(1.0)
+        warm = [(client.info_pub, info0), (client.image_pub, image_msg(img0, "rgb8", stamp(6999)))]
+        assert client.publish_until(warm, lambda: stamp_to_ns(stamp(6999)) in client.stamps_ns(),
+                                    20, period=0.5), proc.log
         sent = {}
         t_next = time.monotonic()
         for i, (name, img, K) in enumerate(frames):
