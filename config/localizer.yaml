@@ -48,3 +48,4 @@ localizer:
     site_prior_margin_m: 1.0    # metres
     site_stop_inliers: 200
     site_cells_per_frame: 1     # 0: no limit per frame
+    site_cell_heads: false      # true: a cell whose memory finds no pose runs its heads too

@@ -112,3 +112,19 @@ def test_an_unexpected_load_failure_breaks_the_cell_not_the_loader(exc):
     with closing(CellLoader(load, capacity=2)) as loader:
         assert loader.wait("bad") is None and type(exc).__name__ in loader.broken["bad"]
         assert loader.wait("good") == "good"
+
+
+def test_an_eviction_trims_the_heap_without_a_garbage_collection(monkeypatch):
+    """gc.collect holds the GIL while it walks every object (tens of ms beside torch), which
+    would stall the queries' thread; the loader frees an evicted cell by dropping it."""
+    import acesel_ros.core.memory as memory
+
+    collects = []
+    monkeypatch.setattr(memory.gc, "collect", lambda *a: collects.append(a) or 0)
+    with closing(CellLoader(Loads(), capacity=1)) as loader:
+        assert loader.wait("a") == "loc-a"
+        assert loader.wait("b") == "loc-b"
+        assert loader.stats().evictions == 1 and loader.loaded() == ("b",)
+    assert collects == []
+    memory.release_memory()  # the others (the node's cleanup) still collect
+    assert len(collects) == 1

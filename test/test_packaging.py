@@ -368,6 +368,7 @@ def test_params_file_defaults():
         "gate_min_inliers": 0, "gate_max_jump_m": 0.5, "gate_max_jump_deg": 10.0,
         "gate_confirm_frames": 0, "site_max_loaded_cells": 4, "site_cells_per_query": 2,
         "site_prior_margin_m": 1.0, "site_stop_inliers": 200, "site_cells_per_frame": 1,
+        "site_cell_heads": False,
     }
     for name in ("camera_to_base", "map_alignment"):
         assert all(isinstance(v, float) for v in params[name])  # ROS double array

@@ -21,6 +21,7 @@ from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_ros.site import localizer as site_localizer
 from acesel_ros.site.localizer import SiteLocalizer, SiteResult
 from acesel_ros.site.manifest import read_site
+from acesel_ros.site.options import SiteOptions
 from tiny_site import ORIGIN
 
 pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason=(
@@ -266,6 +267,44 @@ def test_one_cell_a_frame_holds_while_a_chosen_cell_loads(tiny_site, queries):
         assert r.chosen_by == "prior"
     finally:
         loc.close()
+
+
+def test_a_cells_heads_run_only_with_cell_heads(tiny_site, queries):
+    """A cell whose memory finds no pose (an image of another room) answers from its memory
+    alone unless cell_heads is set."""
+    f0, f2 = queries[0][0], queries[2][0]
+    timings = {}
+    for heads in (False, True):
+        loc = _loc(tiny_site, cells_per_frame=1, cell_heads=heads)
+        loc.set_prior(f0.pose)  # room 0's cell, an image of room 2
+        r = loc.localize(f2.load_image(), f2.K)
+        assert not r.ok and r.cells_tried == ("c000",)
+        timings[heads] = r.timings
+        loc.set_prior(f2.pose)
+        own = loc.localize(f2.load_image(), f2.K)  # its own cell: the memory's pose
+        assert own.ok and own.cell == "c002" and own.timings["head_ms"] == 0.0
+    assert timings[False]["head_ms"] == 0.0 and timings[True]["head_ms"] > 0.0
+    assert _loc(tiny_site).cell_heads is SiteOptions().cell_heads is False
+
+
+def test_a_warm_start_loads_the_first_cells_before_any_query(tiny_site, queries):
+    loc = _loc(tiny_site, max_loaded_cells=2, background=True, warm_start=True)
+    try:
+        deadline = time.monotonic() + 30
+        while loc.counters().loads_pending:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        c = loc.counters()
+        assert c.loads == 2 and c.loaded == ("c000", "c001") and c.by_prior == c.by_retrieval == 0
+        f = queries[1][0]
+        r = loc.localize(f.load_image(), f.K)  # nothing to wait for: its cell is there
+        assert r.ok and r.cell == "c001" and r.cells_loading == ()
+    finally:
+        loc.close()
+    cold = _loc(tiny_site, max_loaded_cells=2, background=True)
+    time.sleep(0.3)
+    assert cold.counters().loads == 0 and cold.counters().loads_pending == ()
+    cold.close()
 
 
 def test_a_broken_cell_map_is_set_aside_and_the_other_cells_go_on(tiny_site, queries, tmp_path):

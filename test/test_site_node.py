@@ -129,6 +129,7 @@ def _active_node(tiny_site, *extra: Parameter):
     try:
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_failure
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        _loads_done(node.localizer)  # the warm start's cells (a camera's first image comes later)
         yield node
     finally:
         node.destroy_node()
@@ -234,11 +235,14 @@ def test_an_initialpose_becomes_the_prior_and_the_next_query_goes_to_its_cell(si
     np.testing.assert_allclose(loc.prior, f.pose[:3, 3], atol=1e-9)  # the camera, site frame
     values = _values(node)
     assert values["prior_source"] == "initialpose" and values["initialposes_taken"] == "1"
+    # configure loaded the first cells (up to site_max_loaded_cells, 4: all three) unasked
+    assert loc.counters().loads == 3 and loc.counters().by_prior == 0
     _process(node, f, 20)
     c = loc.counters()
     assert node.stats.totals["published"] == 1
-    # only the prior's cell ran: no retrieval, no other cell loaded
-    assert (c.by_prior, c.by_retrieval, c.active_cell, c.loaded) == (1, 0, "c001", ("c001",))
+    # only the prior's cell ran: no retrieval, no load
+    assert (c.by_prior, c.by_retrieval, c.active_cell, c.loaded[-1]) == (1, 0, "c001", "c001")
+    assert c.loads == 3 and c.evictions == 0
     assert _values(node)["prior_source"] == "published"
 
 

@@ -174,9 +174,12 @@ class Localizer:
         res.time_ms = 1e3 * (time.perf_counter() - t0)
         return res
 
-    def localize_features(self, feats: torch.Tensor, Ks: np.ndarray) -> LocalizationResult:
+    def localize_features(self, feats: torch.Tensor, Ks: np.ndarray,
+                          heads: bool = True) -> LocalizationResult:
         """The pose from a query's features (`encode` of the image at `image_height`) and the K
-        scaled to that height; time_ms and timings count this step only (encoder_ms 0)."""
+        scaled to that height; time_ms and timings count this step only (encoder_ms 0).
+        `heads` False: a map with a scene memory answers from its memory alone (the heads do
+        not run where the memory finds no pose)."""
         t0 = time.perf_counter()
         pix = self.pixels(feats)
         timings = {"encoder_ms": 0.0, "head_ms": 0.0, "ransac_ms": 0.0}
@@ -188,7 +191,7 @@ class Localizer:
             best, best_j = solve_pose(pix, xyz, Ks, self.solver), len(self.heads)
             timings["memory_ms"] = 1e3 * (t3 - t2)
             timings["ransac_ms"] += 1e3 * (time.perf_counter() - t3)
-        if best is None or not best.ok:  # the heads run only where the memory found no pose
+        if best is None or (not best.ok and heads):  # heads only where the memory found none
             t2 = time.perf_counter()
             coords = self.head_coords(feats)
             t3 = time.perf_counter()

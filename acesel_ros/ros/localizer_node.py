@@ -97,7 +97,9 @@ def default_localizer_factory(*, map_path: str, encoder_path: Optional[str], dev
                              prior_margin_m=site.prior_margin_m,
                              stop_inliers=site.stop_inliers,
                              cells_per_frame=site.cells_per_frame,
-                             background=True)  # a query never waits for a cell to load
+                             cell_heads=site.cell_heads,
+                             background=True,  # a query never waits for a cell to load
+                             warm_start=True)  # the first cells load from configure on
     from ..core.localizer import Localizer
     return Localizer(map_path, encoder_path=encoder_path, device=device,
                      min_inliers=min_inliers, image_height=image_height)

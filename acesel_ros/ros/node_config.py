@@ -157,6 +157,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "cells a frame runs in all; where they find no pose the next frame goes on with "
               "retrieval (bounds a frame's latency); 0 = up to site_cells_per_query around the "
               "prior and as many by retrieval.", _int),
+    ParamSpec("site_cell_heads", SITE_DEFAULTS.cell_heads, "Site map_path: a cell whose scene "
+              "memory finds no pose also runs its heads (slower failing cells).", _bool),
 )
 SPECS = {p.name: p for p in PARAMS}
 
@@ -256,5 +258,5 @@ def parse_config(values: Mapping[str, Any]) -> NodeConfig:
         gate=gate,
         site=SiteOptions(v["site_max_loaded_cells"], v["site_cells_per_query"],
                          v["site_prior_margin_m"], v["site_stop_inliers"],
-                         v["site_cells_per_frame"]),
+                         v["site_cells_per_frame"], v["site_cell_heads"]),
     )

@@ -124,8 +124,8 @@ class CellLoader:
                     del self._loaded[victim]
                     self.evictions += 1
                     evicted = True
-            if evicted:
-                release_memory()
+            if evicted:  # without gc.collect, which would stall the queries' thread on the GIL
+                release_memory(collect=False)
             t0 = time.perf_counter()
             try:
                 loc, error = self._load(name), ""

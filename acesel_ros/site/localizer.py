@@ -16,9 +16,10 @@ against the site's encoder) and kept in a least-recently-used set of at most
 `max_loaded_cells`; a cell whose map fails its check is set aside with its one-line error
 (`broken`) and the others go on. By default a query waits for the cells it chooses (the best
 answer, as the command line and evaluation want). With `background=True` (the node) a query
-never waits on a load once any cell is loaded (the first query waits for its first cell): it
-runs the chosen cells that are loaded, else the loaded cells retrieval ranks best, and asks for
-the others; after each query the cell of its pose and the cells around it (or, without a pose,
+never waits on a load once any cell is loaded (a query before that waits for its first cell;
+`warm_start` loads the first `max_loaded_cells` cells from the start, as the node's configure
+does before its first image): it runs the chosen cells that are loaded, else the loaded cells retrieval
+ranks best, and asks for the others; after each query the cell of its pose and the cells around it (or, without a pose,
 the cells it wanted), then retrieval's next candidates, are loaded ahead.
 """
 from __future__ import annotations
@@ -99,7 +100,8 @@ class SiteLocalizer:
                  prior_margin_m: float = _DEFAULTS.prior_margin_m,
                  solver: Optional[SolverConfig] = None,
                  stop_inliers: int = _DEFAULTS.stop_inliers, background: bool = False,
-                 cells_per_frame: int = 0):
+                 cells_per_frame: int = 0, cell_heads: bool = _DEFAULTS.cell_heads,
+                 warm_start: bool = False):
         self.max_loaded_cells = _count("max_loaded_cells", max_loaded_cells)
         self.cells_per_query = _count("cells_per_query", cells_per_query)
         self.stop_inliers = _count("stop_inliers", stop_inliers)
@@ -132,6 +134,7 @@ class SiteLocalizer:
         self.image_height = int(image_height) if image_height else None
         self.min_inliers, self.solver = min_inliers, solver
         self.background = bool(background)
+        self.cell_heads = bool(cell_heads)
         self._lock = threading.Lock()  # the counters, read from another thread
         self.by_prior = self.by_retrieval = self.answered_while_loading = 0
         self.active_cell = ""
@@ -139,6 +142,8 @@ class SiteLocalizer:
         self._prior_failed = False  # the last query's prior cells found nothing (cells_per_frame)
         ref = weakref.WeakMethod(self._load_cell)  # the loader's thread keeps no site alive
         self._loader = CellLoader(lambda name: _call(ref, name), self.max_loaded_cells)
+        if warm_start:  # cells load before the first query needs one
+            self._loader.request(self._names[:self.max_loaded_cells])
 
     def close(self) -> None:
         """End the loader's thread and let the loaded cells go."""
@@ -272,7 +277,7 @@ class SiteLocalizer:
                 if loc is not None:
                     feats, Ks = features(loc.image_height)
                     model_hw[name] = grey_hw[loc.image_height]
-                    r = loc.localize_features(feats, Ks)
+                    r = loc.localize_features(feats, Ks, heads=self.cell_heads)
                     results.append((name, r))
                     if r.ok and r.inliers >= self.stop_inliers:
                         break

@@ -17,9 +17,13 @@ class SiteOptions:
     a pose that ends a query before the other chosen cells run; `cells_per_frame`: most cells
     one of the node's queries runs in all (0: no limit beyond cells_per_query per step, as
     SiteLocalizer does by default for the commands): where they find no pose, the next frame
-    goes on with retrieval, so that no frame costs more than this many cells."""
+    goes on with retrieval, so that no frame costs more than this many cells; `cell_heads`: a
+    cell whose scene memory finds no pose also runs its heads (off: in the site measured, a
+    cell's heads found no right pose that its memory had missed, but gave wrong confident ones,
+    and a failing cell cost twice a localizing one; docs/experiments.md, "A site cell's heads")."""
     max_loaded_cells: int = 4
     cells_per_query: int = 2
     prior_margin_m: float = 1.0
     stop_inliers: int = 200
     cells_per_frame: int = 1
+    cell_heads: bool = False

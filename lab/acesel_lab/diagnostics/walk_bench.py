@@ -5,7 +5,8 @@ site, each confident pose the next query's prior (as the node does, without its 
 most --max-loaded cells in memory, so that walking from cell to cell makes the site load and
 evict cells. Two ways of loading, side by side and interleaved in rounds:
 
-  background  the node's: cells load on the loader's thread; a query never waits on a load
+  background  the node's: cells load on the loader's thread (the first ones before the walk,
+              as a configured node loads them before its first image); a query never waits on a load
               once one cell is loaded (it runs the loaded cells meanwhile), and the cells
               around the pose and retrieval's next candidates are loaded ahead
   in-query    the command line's: a query waits for the cells it chooses to load
@@ -16,10 +17,11 @@ Writes walk_bench.json, walk_bench.md and walk_bench.png (query time along the w
 
     python -m acesel_lab.diagnostics.walk_bench --site SITE --scene SCENE --out OUT \
         [--max-loaded 2] [--rounds 2] [--pause-ms 200] [--cells-per-query 2] [--preload]
-        [--cells-per-frame N]
+        [--cells-per-frame N] [--cell-heads off,on]
         [--modes background,in-query]
 
 --pause-ms is the time between queries (a camera at 5 Hz gives the loader that long).
+--cell-heads lists the site's cell_heads settings to walk with (each mode with each, in turn).
 """
 from __future__ import annotations
 
@@ -40,17 +42,22 @@ MODES = ("background", "in-query")
 
 
 def walk(site: Path, frames, mode: str, max_loaded: int, pause_s: float, device: str,
-         cells_per_query: int = 2, preload: bool = False, cells_per_frame: int = 0) -> dict:
+         cells_per_query: int = 2, preload: bool = False, cells_per_frame: int = 0,
+         cell_heads: bool = False) -> dict:
     """One walk over `frames` with a fresh site localizer (`preload`: every cell loaded, up to
     the cap, before the first query)."""
     from acesel_ros.site.localizer import SiteLocalizer
 
     loc = SiteLocalizer(site, device=device, max_loaded_cells=max_loaded,
                         cells_per_query=cells_per_query, cells_per_frame=cells_per_frame,
-                        background=(mode == "background"))
+                        background=(mode == "background"), cell_heads=cell_heads,
+                        warm_start=(mode == "background"))
     if preload:
         for name in list(loc.cells)[:max_loaded]:
             loc.cell(name)
+    deadline = time.monotonic() + 120.0
+    while loc.counters().loads_pending and time.monotonic() < deadline:
+        time.sleep(0.01)  # background: the warm start's loads end first, as in a configured node
     rows = []
     try:
         for f in frames:
@@ -82,14 +89,14 @@ def walk(site: Path, frames, mode: str, max_loaded: int, pause_s: float, device:
             "loads": c.loads, "evictions": c.evictions, "load_ms_max": c.load_ms_max,
             "answered_while_loading": c.answered_while_loading,
             "cells_per_query": cells_per_query, "cells_per_frame": cells_per_frame,
-            "preload": preload,
+            "preload": preload, "cell_heads": "on" if cell_heads else "off",
             "cells_run_max": max(r["cells_run"] for r in rows),
             "cells": [r["cell"] for r in rows], "times_ms": [round(float(x), 1) for x in ms]}
 
 
 def markdown(rows: list[dict], args) -> str:
-    cols = ["mode", "round", "queries", "max_loaded", "cells_per_query", "cells_per_frame",
-            "preload", "cells_run_max", "pct_5cm5deg", "pct_10cm5deg", "p50_ms",
+    cols = ["mode", "cell_heads", "round", "queries", "max_loaded", "cells_per_query",
+            "cells_per_frame", "preload", "cells_run_max", "pct_5cm5deg", "pct_10cm5deg", "p50_ms",
             "p95_ms", "p99_ms", "max_ms", "p99_over_p50", "loads", "evictions", "load_ms_max",
             "answered_while_loading"]
     out = ["# Walking across the cells", "",
@@ -109,7 +116,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(9, 4))
     for r in rows:
-        ax.plot(r["times_ms"], label=f"{r['mode']} (round {r['round']}): p50 {r['p50_ms']} / "
+        ax.plot(r["times_ms"], label=f"{r['mode']}, heads {r['cell_heads']} (round {r['round']}): p50 {r['p50_ms']} / "
                                      f"p99 {r['p99_ms']} ms, {r['loads']} loads", lw=1)
     ax.set_xlabel("query along the walk")
     ax.set_ylabel("query time (ms)")
@@ -135,6 +142,8 @@ def _main(argv) -> int:
     p.add_argument("--preload", action="store_true", help="load the cells (up to --max-loaded) "
                    "before the walk: no loads during it")
     p.add_argument("--modes", default=",".join(MODES), help=f"of {', '.join(MODES)}")
+    p.add_argument("--cell-heads", default="off", help="the site's cell_heads: off, on or both "
+                   "(off,on)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     args = p.parse_args(argv)
     frames = read_ace_folder(args.scene, "test", require_poses=True)
@@ -142,13 +151,17 @@ def _main(argv) -> int:
     modes = tuple(m for m in args.modes.split(",") if m)
     if any(m not in MODES for m in modes):
         raise InputError(f"--modes: choose from {', '.join(MODES)}, got {args.modes!r}")
+    heads = [h for h in args.cell_heads.split(",") if h]
+    if not heads or any(h not in ("off", "on") for h in heads):
+        raise InputError(f"--cell-heads: off, on or off,on, got {args.cell_heads!r}")
+    setups = [(m, h == "on") for m in modes for h in heads]
     for k in range(args.rounds):
-        for mode in (modes if k % 2 == 0 else modes[::-1]):
+        for mode, cell_heads in (setups if k % 2 == 0 else setups[::-1]):
             r = walk(args.site, frames, mode, args.max_loaded, args.pause_ms / 1e3, args.device,
-                     args.cells_per_query, args.preload, args.cells_per_frame)
+                     args.cells_per_query, args.preload, args.cells_per_frame, cell_heads)
             r["round"] = k + 1
             rows.append(r)
-            print(f"{mode} round {k + 1}: p50 {r['p50_ms']} / p95 {r['p95_ms']} / p99 "
+            print(f"{mode}, heads {r['cell_heads']}, round {k + 1}: p50 {r['p50_ms']} / p95 {r['p95_ms']} / p99 "
                   f"{r['p99_ms']} / max {r['max_ms']} ms (p99/p50 {r['p99_over_p50']}), "
                   f"{r['pct_5cm5deg']} / {r['pct_10cm5deg']} %, {r['loads']} loads "
                   f"(longest {r['load_ms_max']} ms), {r['answered_while_loading']} queries "
