@@ -31,6 +31,7 @@ from typing import Optional
 from .errors import ConfigError
 
 STRATEGIES = ("random", "attention", "edge", "attention_edge")
+MEMORY_SELECTIONS = ("random", "coverage", "frames", "distinct")  # core/memory_rows.py
 
 
 @dataclass
@@ -145,6 +146,10 @@ class MappingConfig:
     searched at localization as one more head (0 = none)"""
     memory_dims: int = 64
     """dimensions of the scene memory's keys"""
+    memory_selection: str = "random"
+    """which buffer rows the scene memory keeps: random, coverage (spread over the scene's known
+    points), frames (an equal share per mapping frame) or distinct (few near neighbours);
+    core/memory_rows.py"""
     seed: int = 0
     """seed of every random draw of the run"""
     device: str = "auto"
@@ -269,6 +274,9 @@ def preset(name: str, **overrides) -> MappingConfig:
     if cfg.sampling.strategy not in STRATEGIES:
         raise ConfigError("sampling.strategy", f"unknown strategy {cfg.sampling.strategy!r} "
                           f"(choose from {', '.join(STRATEGIES)})")
+    if cfg.memory_selection not in MEMORY_SELECTIONS:
+        raise ConfigError("memory_selection", f"unknown selection {cfg.memory_selection!r} "
+                          f"(choose from {', '.join(MEMORY_SELECTIONS)})")
     for key, bound in BOUNDS.items():
         value = field_value(cfg, key)
         if not bound.holds(value):

@@ -12,6 +12,7 @@ import torch
 from .buffer import Buffer
 from .config import MappingConfig
 from .head import RegressionHead
+from .memory_rows import select_rows
 from .prepared import PreparedFrame
 from .scene_memory import KEY_SCALE, SceneMemory, memory_keys
 from .triangulation import triangulate_rows
@@ -28,12 +29,14 @@ class BuiltMemory:
 @torch.no_grad()
 def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, frames: list[PreparedFrame],
                  cfg: MappingConfig, rng: np.random.Generator) -> BuiltMemory:
-    """The scene memory of `memory_rows` buffer rows drawn at random. Each row's coordinate is
+    """The scene memory of `memory_rows` buffer rows (`memory_selection`: core/memory_rows.py,
+    at random by default). Each row's coordinate is
     its depth point where it has one (the input's depth, or depth recovered from the poses:
     `core/pose_depth.py`); else its point triangulated from the
     other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
     holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
-    rows = torch.from_numpy(np.sort(rng.choice(len(buf), min(cfg.memory_rows, len(buf)), replace=False)))
+    rows = torch.from_numpy(select_rows(cfg.memory_selection, cfg.memory_rows, buf.feats, buf.gt,
+                                        buf.gt_valid, buf.frame, rng))
     known = buf.gt_valid[rows]
     feats = buf.feats[rows]
     white, keys = memory_keys(feats, cfg.memory_dims, rng)

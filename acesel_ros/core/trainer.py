@@ -14,7 +14,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -293,13 +293,26 @@ def fill_stop(deadline: float, head_rate: float, cfg: MappingConfig, clock=time.
     return stop
 
 
+@dataclass
+class TrainedParts:
+    """What the scene memory is built from, after the heads trained (for studies of the memory
+    that build it again in other ways: `train_map`'s `on_trained`)."""
+    buffer: Buffer
+    heads: list
+    labels: np.ndarray  # frame -> head
+    frames: list  # the PreparedFrames
+    config: MappingConfig
+
+
 def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool = True,
               encoder_path=None, plots_dir=None, new_head: HeadFactory = new_head,
-              clock=time.perf_counter) -> dict:
+              clock=time.perf_counter,
+              on_trained: Optional[Callable[[TrainedParts], None]] = None) -> dict:
     """Train a map from posed frames and write it to `output` (atomically). Returns a summary.
 
     `new_head` makes each head (`train_head`); `clock` (seconds) times the run and, with a
-    budget (`minutes`), is the clock the budget is kept on."""
+    budget (`minutes`), is the clock the budget is kept on; `on_trained` is handed the buffer,
+    heads and frames before the memory is built."""
     from . import mapfile, plots
 
     t0 = clock()
@@ -360,6 +373,8 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
                            "final_loss": curve[-1][1], "final_inlier10": curve[-1][2]})
     if att is not None:
         tensors.update(attention_tensors(att))
+    if on_trained is not None:
+        on_trained(TrainedParts(buf, heads, labels, prepared, config))
     t_mem = clock()
     memory, memory_labels = None, None
     if config.memory_rows > 0:

@@ -67,7 +67,7 @@ def _main(argv) -> int:
           f"  {csv.with_name(csv.stem + '_errors.png')}  each query's error against the bounds\n"
           f"  {csv.with_suffix('.png')}  the trajectory: ground truth against the estimates\n"
           f"  {out / 'plots' / 'sampling_overlay.png'}  the features the map was trained on "
-          f"(attention x edges)\n"
+          f"(sampling {args.sampling})\n"
           f"  {out / 'plots' / 'training_curve.png'}  the training curves")
     return rc
 

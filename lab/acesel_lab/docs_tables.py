@@ -59,7 +59,9 @@ def set_fields_table() -> str:
         if meaning is None:
             raise ValueError(f"{cls.__name__}.{short} has no string below it in core/config.py")
         bound = config.BOUNDS.get(name)
-        valid = bound.text().split(" ", 1)[1] if bound else "not checked"
+        choices = {"memory_selection": config.MEMORY_SELECTIONS}.get(name)
+        valid = (bound.text().split(" ", 1)[1] if bound else
+                 f"one of {', '.join(choices)}" if choices else "not checked")
         rows.append(f"| `{name}` | `{shown(default)}` | {meaning.replace('|', chr(92) + '|')} | {valid} |")
     return "\n".join(rows)
 

@@ -1,0 +1,178 @@
+"""Which rows the scene memory keeps, and how many: one map trained per scene and seed, its
+memory then built again from the same buffer and heads in each way, each variant scored.
+
+    python -m acesel_lab.diagnostics.memory_choice --out runs/memory_choice \
+        --scene room_plain:0 [--folder fox=runs/real/fox] [--no-depth] [--seeds 0,1,2] \
+        [--selections random,coverage,frames,distinct] [--rows 25000,50000,100000,200000] \
+        [--preset budget] [--set FIELD=VALUE ...] [--scenes-dir runs/scenes]
+
+The map trains once with the preset (its wall-clock budget, its own memory as the preset says);
+its heads, buffer and frames are kept, and for every selection at the preset's memory_rows,
+and for `random` at every --rows, a memory is built (core/memory_build.py, the selection of
+core/memory_rows.py) and written into a copy of the map, which is scored on the test split
+(minutes_curve's `score`: within 5 / 10 cm at 5 deg, or 1 / 2 % of the camera spread on a
+real capture) with its query time, map size and the memory's label counts. Same seed, same
+buffer: the variants differ only in their memory. Each finished scene and seed is kept in
+OUT/runs/*.json and reused when rerun. Writes memory_choice.csv / .md and a PNG of accuracy
+against memory rows into OUT.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from acesel_ros.cli.common import run_main, settings
+from acesel_ros.core import mapfile
+from acesel_ros.core.atomic import atomic_path, write_text_atomic
+from acesel_ros.core.config import MEMORY_SELECTIONS
+from acesel_ros.core.memory_build import scene_memory
+from acesel_ros.core.trainer import train_map
+from acesel_ros.data.ace_layout import read_ace_folder
+from acesel_lab.presets import preset
+
+from ..scenes.cache import ensure_scene
+from .minutes_curve import score
+
+COLUMNS = ["scene", "seed", "selection", "rows", "pct_5cm5deg", "pct_10cm5deg", "med_cm",
+           "med_deg", "query_ms", "map_mb", "build_s", "depth", "triangulated", "head",
+           "iterations", "buffer"]
+
+
+def variants(cfg, selections: list[str], rows: list[int]) -> list[tuple[str, int]]:
+    out = [(s, cfg.memory_rows) for s in selections]
+    out += [("random", n) for n in rows if n != cfg.memory_rows]
+    return out
+
+
+def run_scene(scene: Path, metric: bool, seed: int, args, out: Path) -> list[dict]:
+    frames = read_ace_folder(scene, "train")
+    cfg = preset(args.preset, **settings(args), seed=seed,
+                 **({"use_depth": False} if args.no_depth else {}))
+    maps = out / "maps"
+    maps.mkdir(parents=True, exist_ok=True)
+    base = maps / f"{scene.name}__s{seed}.acesel"
+    parts = {}
+    summary = train_map(frames, base, cfg, progress=True, on_trained=lambda p: parts.update(p=p))
+    p = parts["p"]
+    tensors, meta = mapfile.load_map(base)
+    rows = []
+    for selection, n in variants(cfg, args.selections, args.rows):
+        vcfg = replace(p.config, memory_selection=selection, memory_rows=n)
+        t0 = time.time()
+        built = scene_memory(p.buffer, p.heads, p.labels, p.frames, vcfg,
+                             np.random.default_rng(seed))
+        build_s = time.time() - t0
+        vt = {k: v for k, v in tensors.items() if not k.startswith("memory.")}
+        vt.update(built.memory.tensors())
+        vmeta = {**meta, "memory_rows": built.memory.rows, "memory_dims": built.memory.dims,
+                 "config": vcfg.to_dict()}
+        path = maps / f"{scene.name}__s{seed}__{selection}_{n}.acesel"
+        mapfile.save_map(path, vt, vmeta)
+        row = {"scene": scene.name, "seed": seed, "selection": selection, "rows": built.memory.rows,
+               "build_s": round(build_s, 1), "map_mb": round(path.stat().st_size / 1e6, 2),
+               "depth": built.depth_rows, "triangulated": built.triangulated_rows,
+               "head": built.head_rows, "buffer": summary["buffer"],
+               "iterations": max(h["iterations"] for h in summary["heads"]),
+               **score(scene, metric, path, args.device)}
+        rows.append(row)
+        print(" ".join(f"{c}={row.get(c)}" for c in COLUMNS), flush=True)
+        path.unlink()  # the variants are many: keep their scores, not their maps
+    return rows
+
+
+def write_report(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(out / "memory_choice.csv", buf.getvalue())
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
+    lines += ["| " + " | ".join(str(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
+    write_text_atomic(out / "memory_choice.md", "\n".join(lines) + "\n")
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, len(scenes), figsize=(4.5 * len(scenes), 3.4), squeeze=False)
+    for ax, sc in zip(axes[0], scenes):
+        mine = [r for r in rows if r["scene"] == sc and r["selection"] == "random"]
+        for seed in sorted({r["seed"] for r in mine}):
+            pts = sorted((r["rows"], r["pct_10cm5deg"]) for r in mine if r["seed"] == seed)
+            ax.plot(*zip(*pts), "o-", label=f"random, seed {seed}")
+        for r in rows:
+            if r["scene"] == sc and r["selection"] != "random":
+                ax.annotate(r["selection"], (r["rows"], r["pct_10cm5deg"]), fontsize=6)
+                ax.plot(r["rows"], r["pct_10cm5deg"], "x")
+        ax.set_xscale("log")
+        ax.set_title(f"{sc}: within 10 cm / 5 deg", fontsize=9)
+        ax.set_xlabel("memory rows")
+        ax.set_ylabel("% of queries")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    with atomic_path(out / "memory_choice.png") as tmp:
+        fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+
+
+def _main(argv) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
+    p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
+    p.add_argument("--seeds", default="0")
+    p.add_argument("--selections", default=",".join(MEMORY_SELECTIONS))
+    p.add_argument("--rows", default="25000,50000,100000,200000")
+    p.add_argument("--preset", default="budget")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--no-depth", action="store_true")
+    p.add_argument("--train", type=int, default=80)
+    p.add_argument("--test", type=int, default=50)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--scenes-dir", default=None)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    args = p.parse_args(argv)
+    args.selections = [s for s in args.selections.split(",") if s]
+    args.rows = [int(n) for n in args.rows.split(",") if n]
+    out = args.out
+    scenes = []
+    for spec in args.scene:
+        fam, _, seed = spec.partition(":")
+        scenes.append((ensure_scene(Path(args.scenes_dir) if args.scenes_dir else out / "scenes",
+                                    fam, int(seed or 0), args.train, args.test, args.height), True))
+    for spec in args.folder:
+        scenes.append((Path(spec.partition("=")[2]), False))
+    rows = []
+    for scene, metric in scenes:
+        for seed in [int(s) for s in args.seeds.split(",") if s]:
+            cache = out / "runs" / f"{scene.name}__s{seed}{'__rgb' if args.no_depth else ''}.json"
+            if cache.is_file():
+                rows += json.loads(cache.read_text())
+                print(f"{cache.name}: reused", flush=True)
+                continue
+            got = run_scene(scene, metric, seed, args, out)
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(cache, json.dumps(got, indent=1) + "\n")
+            rows += got
+            write_report(rows, out)
+    if rows:
+        write_report(rows, out)
+        print(f"report: {out / 'memory_choice.md'}")
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_main("memory_choice", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
