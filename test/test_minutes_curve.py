@@ -79,6 +79,8 @@ def test_a_method_names_its_preset_settings_and_mapping_seed():
 
     assert parse_method("tri_s1=budget,seed=1,memory_rows=2000") == ("tri_s1", "budget", {"memory_rows": 2000, "seed": 1})
     assert parse_method("ace=cpu_wide") == ("ace", "cpu_wide", {})
+    assert parse_method("e=budget,sampling.random_share=0.2,sampling=edge,seed=2") == (
+        "e", "budget", {"sampling": {"random_share": 0.2, "strategy": "edge"}, "seed": 2})
     with pytest.raises(Exception, match="heads"):
         parse_method("x=budget,heads=2")  # a flag of its own in acesel-map, not a --set field
 

@@ -7,8 +7,8 @@
         --scene room_plain:0 --scene lighting_occluders:0 --scene facade:0 \
         [--folder fern=runs/real/fern] [--train 80 --test 50] [--encoder WEIGHTS]
 
-A method is CURVE=PRESET[,FIELD=VALUE...]: runs with the same CURVE name are the points of
-one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
+A method is CURVE=PRESET[,FIELD=VALUE...] (FIELD a --set field, or seed, or sampling for the
+strategy): runs with the same CURVE name are the points of one curve. --scene FAMILY:SEED is a generated scene (ACE layout with depth, made once under
 --out/scenes); --no-depth maps every scene RGB-only; --folder NAME=DIR is any ACE-layout SCENE (train/ + test/), e.g. a real capture
 written by `acesel-export --holdout-every N`. Real captures are in their own units: their rows
 give errors as a share of the mapping cameras' spread: "within 5 cm" reads as "within 1 % of
@@ -45,10 +45,15 @@ def parse_method(spec: str) -> tuple[str, str, dict]:
     name, *fields = rest.split(",")
     if not curve or not name:
         raise SystemExit(f"--method {spec!r}: expected CURVE=PRESET[,FIELD=VALUE...]")
-    seed = [f for f in fields if f.startswith("seed=")]  # the mapping seed (a flag of its own in acesel-map)
-    over = settings(argparse.Namespace(set=[f for f in fields if not f.startswith("seed=")]))
+    # the mapping seed and the sampling strategy (flags of their own in acesel-map)
+    seed = [f for f in fields if f.startswith("seed=")]
+    strategy = [f for f in fields if f.startswith("sampling=")]
+    over = settings(argparse.Namespace(set=[f for f in fields
+                                            if not f.startswith(("seed=", "sampling="))]))
     if seed:
         over["seed"] = int(seed[-1].partition("=")[2])
+    if strategy:
+        over["sampling"] = {**over.get("sampling", {}), "strategy": strategy[-1].partition("=")[2]}
     return curve, name, over
 
 
@@ -176,7 +181,9 @@ def _main(argv) -> int:
     rows = []
     plan = [(sc, metric, m) for sc, metric in scenes for m in methods]
     for i, (sc, metric, m) in enumerate(plan, 1):
-        key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in m[2].items())}"
+        flat = {f"{k}.{f}" if isinstance(v, dict) else k: (w if isinstance(v, dict) else v)
+                for k, v in m[2].items() for f, w in (v.items() if isinstance(v, dict) else [(k, v)])}
+        key = f"{sc.name}__{m[0]}__{m[1]}__{'_'.join(f'{k}-{v}' for k, v in flat.items())}"
         if args.encoder:
             key += f"__enc-{Path(args.encoder).stem}"
         if args.no_depth:
