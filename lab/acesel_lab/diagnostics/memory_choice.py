@@ -19,8 +19,6 @@ against memory rows into OUT.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import sys
 import time
@@ -31,19 +29,40 @@ import numpy as np
 
 from acesel_ros.cli.common import run_main, settings
 from acesel_ros.core import mapfile
-from acesel_ros.core.atomic import atomic_path, write_text_atomic
+from acesel_ros.core.atomic import write_text_atomic
+from acesel_ros.core.plots import save_figure
 from acesel_ros.core.config import MEMORY_SELECTIONS
 from acesel_ros.core.memory_build import scene_memory
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
 from acesel_lab.presets import preset
 
+from ..bench.report import csv_text, markdown
 from ..scenes.cache import ensure_scene
 from .minutes_curve import score
 
 COLUMNS = ["scene", "seed", "selection", "rows", "pct_5cm5deg", "pct_10cm5deg", "med_cm",
            "med_deg", "query_ms", "map_mb", "build_s", "depth", "triangulated", "head",
            "iterations", "buffer"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
+    p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
+    p.add_argument("--seeds", default="0")
+    p.add_argument("--selections", default=",".join(MEMORY_SELECTIONS))
+    p.add_argument("--rows", default="25000,50000,100000,200000")
+    p.add_argument("--preset", default="budget")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--no-depth", action="store_true")
+    p.add_argument("--train", type=int, default=80)
+    p.add_argument("--test", type=int, default=50)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--scenes-dir", default=None)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    return p
 
 
 def variants(cfg, selections: list[str], rows: list[int]) -> list[tuple[str, int]]:
@@ -94,14 +113,9 @@ def write_report(rows: list[dict], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
-    w.writeheader()
-    w.writerows(rows)
-    write_text_atomic(out / "memory_choice.csv", buf.getvalue())
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
-    lines += ["| " + " | ".join(str(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
-    write_text_atomic(out / "memory_choice.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "memory_choice.csv", csv_text(rows, COLUMNS))
+    body = [[r.get(c, "") for c in COLUMNS] for r in rows]
+    write_text_atomic(out / "memory_choice.md", markdown(COLUMNS, body) + "\n")
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     fig, axes = plt.subplots(1, len(scenes), figsize=(4.5 * len(scenes), 3.4), squeeze=False)
     for ax, sc in zip(axes[0], scenes):
@@ -119,28 +133,12 @@ def write_report(rows: list[dict], out: Path) -> None:
         ax.set_ylabel("% of queries")
         ax.legend(fontsize=6)
     fig.tight_layout()
-    with atomic_path(out / "memory_choice.png") as tmp:
-        fig.savefig(tmp, dpi=80)
+    save_figure(fig, out / "memory_choice.png")
     plt.close(fig)
 
 
 def _main(argv) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
-    p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
-    p.add_argument("--seeds", default="0")
-    p.add_argument("--selections", default=",".join(MEMORY_SELECTIONS))
-    p.add_argument("--rows", default="25000,50000,100000,200000")
-    p.add_argument("--preset", default="budget")
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
-    p.add_argument("--no-depth", action="store_true")
-    p.add_argument("--train", type=int, default=80)
-    p.add_argument("--test", type=int, default=50)
-    p.add_argument("--height", type=int, default=480)
-    p.add_argument("--scenes-dir", default=None)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    args = p.parse_args(argv)
+    args = build_parser().parse_args(argv)
     args.selections = [s for s in args.selections.split(",") if s]
     args.rows = [int(n) for n in args.rows.split(",") if n]
     out = args.out

@@ -19,8 +19,6 @@ Wall times are this machine's: run nothing else beside it, or say so.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import sys
 import time
@@ -31,12 +29,14 @@ import numpy as np
 
 from acesel_ros.cli.common import run_main, settings
 from acesel_ros.cli.evaluate import evaluate, spread
-from acesel_ros.core.atomic import atomic_path, write_text_atomic
+from acesel_ros.core.atomic import write_text_atomic
+from acesel_ros.core.plots import save_figure
 from acesel_lab.presets import preset
 from acesel_ros.core.localizer import Localizer
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
 
+from ..bench.report import csv_text, markdown
 from ..scenes.cache import ensure_scene
 
 
@@ -116,14 +116,9 @@ def write_report(rows: list[dict], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), restval="")
-    w.writeheader()
-    w.writerows(rows)
-    write_text_atomic(out / "curve.csv", buf.getvalue())
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
-    lines += ["| " + " | ".join(str(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
-    write_text_atomic(out / "curve.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "curve.csv", csv_text(rows))
+    body = [[r.get(c, "") for c in COLUMNS] for r in rows]
+    write_text_atomic(out / "curve.md", markdown(COLUMNS, body) + "\n")
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     curves = list(dict.fromkeys(r["curve"] for r in rows))
     fig, axes = plt.subplots(len(scenes), 2, figsize=(10, 3.2 * len(scenes)), squeeze=False)
@@ -142,8 +137,7 @@ def write_report(rows: list[dict], out: Path) -> None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
     fig.tight_layout()
-    with atomic_path(out / "curve.png") as tmp:
-        fig.savefig(tmp, dpi=80)
+    save_figure(fig, out / "curve.png")
     plt.close(fig)
 
 
