@@ -47,7 +47,10 @@ def test_auto_stays_best_effort_for_a_best_effort_publisher(tmp_path):
         assert wait_until(lambda: "image_qos" in last_diag_values(client), 5)
         assert proc.wait_log("ready:", 1)
         ready = next(ln for ln in proc.lines if "ready:" in ln)
-        assert "QoS image best_effort, keep_last 10 (auto: no publisher yet)" in ready, ready
+        # best effort from the start, whether the publisher was known at activation or not
+        assert ("QoS image best_effort, keep_last 10 (auto: no publisher yet)" in ready
+                or "QoS image best_effort, keep_last 10 (auto: 1 publisher, 1 best effort)"
+                in ready), ready
         # the same QoS once the publisher is there, and the reason says so
         assert wait_until(lambda: last_diag_values(client)["image_qos"] == (
             "best_effort, keep_last 10 (auto: 1 publisher, 1 best effort)"), 5), \
