@@ -6,8 +6,6 @@ from __future__ import annotations
 import csv
 import json
 
-import pytest
-
 from acesel_lab.bench import cli as bench_cli
 from acesel_lab.scenes.real import REAL_CAPTURES, ensure_real_scene, missing_reason
 from acesel_ros.data.ace_layout import read_ace_folder

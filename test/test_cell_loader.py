@@ -71,9 +71,8 @@ def test_the_newest_request_replaces_the_queue_and_the_cap_holds_while_loading()
 
 def test_the_cap_includes_the_cell_being_loaded():
     held = []
-    loader = None
 
-    def load(name):
+    def load(name):  # `loader` is the one the `with` below binds
         held.append(len(loader.loaded()))
         return name
 

@@ -325,7 +325,6 @@ def test_ensemble_of_two_heads_end_to_end(tmp_path):
 def test_overlay_frames_span_plain_to_textured():
     from types import SimpleNamespace
 
-    from acesel_ros.core.config import preset
     from acesel_ros.core.plots import overlay_frames
 
     rng = np.random.default_rng(0)

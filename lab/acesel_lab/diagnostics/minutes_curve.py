@@ -61,7 +61,7 @@ def run_one(scene: Path, metric: bool, method: tuple, map_path: Path, device: st
             encoder: str | None = None, no_depth: bool = False) -> dict:
     curve, pname, over = method
     train = read_ace_folder(scene, "train")
-    test = read_ace_folder(scene, "test", require_poses=True)
+    read_ace_folder(scene, "test", require_poses=True)  # a scene without posed queries fails first
     cfg = preset(pname, **over, device=device, **({"use_depth": False} if no_depth else {}))
     t0 = time.time()
     s = train_map(train, map_path, cfg, progress=True, encoder_path=encoder,
