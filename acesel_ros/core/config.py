@@ -250,6 +250,12 @@ def field_value(cfg: MappingConfig, name: str):
     return value
 
 
+def check_choice(name: str, what: str, value, choices: tuple[str, ...]) -> None:
+    """ConfigError naming field `name` unless `value` is one of `choices`."""
+    if value not in choices:
+        raise ConfigError(name, f"unknown {what} {value!r} (choose from {', '.join(choices)})")
+
+
 def preset(name: str, **overrides) -> MappingConfig:
     """The preset `name` with overrides; `sampling=`/`loss=` take dicts or dataclasses.
     Raises ConfigError naming the field of any unknown or out-of-range value."""
@@ -271,12 +277,8 @@ def preset(name: str, **overrides) -> MappingConfig:
                 raise ConfigError(f"{sub}.{sorted(unknown)[0]}", "unknown configuration field")
             values[sub] = replace(getattr(cfg, sub), **values[sub])
     cfg = replace(cfg, **values)
-    if cfg.sampling.strategy not in STRATEGIES:
-        raise ConfigError("sampling.strategy", f"unknown strategy {cfg.sampling.strategy!r} "
-                          f"(choose from {', '.join(STRATEGIES)})")
-    if cfg.memory_selection not in MEMORY_SELECTIONS:
-        raise ConfigError("memory_selection", f"unknown selection {cfg.memory_selection!r} "
-                          f"(choose from {', '.join(MEMORY_SELECTIONS)})")
+    check_choice("sampling.strategy", "strategy", cfg.sampling.strategy, STRATEGIES)
+    check_choice("memory_selection", "selection", cfg.memory_selection, MEMORY_SELECTIONS)
     for key, bound in BOUNDS.items():
         value = field_value(cfg, key)
         if not bound.holds(value):

@@ -12,8 +12,8 @@
 - `distinct`: rows whose features have few near neighbours among the buffer's: of up to
   DISTINCT_CANDIDATES x `memory_rows` rows drawn at random, those whose mean similarity to
   their DISTINCT_K nearest neighbours among DISTINCT_REFERENCE other rows (centred features
-  on their top 64 principal directions, unit length, inner product) is lowest. Repeated texture and plain regions give many
-  near neighbours.
+  on their top 64 principal directions, unit length, inner product) is lowest. Repeated
+  texture and plain regions give many near neighbours.
 
 Every selection returns sorted row indices, at most `memory_rows` of them, drawn with `rng` only.
 """
@@ -22,8 +22,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .config import MEMORY_SELECTIONS
-from .errors import ConfigError
+from .config import MEMORY_SELECTIONS, check_choice
 
 COVERAGE_ROWS_PER_VOXEL = 4
 DISTINCT_CANDIDATES = 2
@@ -88,6 +87,7 @@ def distinct_rows(feats: torch.Tensor, n: int, rng: np.random.Generator) -> np.n
 def select_rows(selection: str, n: int, feats: torch.Tensor, gt: torch.Tensor,
                 known: torch.Tensor, frame: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
     """Sorted indices of the rows the memory keeps (at most `n` of the buffer's rows)."""
+    check_choice("memory_selection", "selection", selection, MEMORY_SELECTIONS)
     total = len(feats)
     n = min(int(n), total)
     if selection == "random":
@@ -97,7 +97,4 @@ def select_rows(selection: str, n: int, feats: torch.Tensor, gt: torch.Tensor,
         return np.sort(round_robin(groups, n, rng))
     if selection == "frames":
         return np.sort(round_robin(frame.numpy().astype(np.int64), n, rng))
-    if selection == "distinct":
-        return distinct_rows(feats, n, rng)
-    raise ConfigError("memory_selection", f"unknown selection {selection!r} (choose from "
-                                          f"{', '.join(MEMORY_SELECTIONS)})")
+    return distinct_rows(feats, n, rng)  # "distinct"

@@ -298,9 +298,9 @@ class TrainedParts:
     """What the scene memory is built from, after the heads trained (for studies of the memory
     that build it again in other ways: `train_map`'s `on_trained`)."""
     buffer: Buffer
-    heads: list
+    heads: list[RegressionHead]
     labels: np.ndarray  # frame -> head
-    frames: list  # the PreparedFrames
+    frames: list[PreparedFrame]
     config: MappingConfig
 
 

@@ -18,9 +18,10 @@ against the site's encoder) and kept in a least-recently-used set of at most
 answer, as the command line and evaluation want). With `background=True` (the node) a query
 never waits on a load once any cell is loaded (a query before that waits for its first cell;
 `warm_start` loads the first `max_loaded_cells` cells from the start, as the node's configure
-does before its first image): it runs the chosen cells that are loaded, else the loaded cells retrieval
-ranks best, and asks for the others; after each query the cell of its pose and the cells around it (or, without a pose,
-the cells it wanted), then retrieval's next candidates, are loaded ahead.
+does before its first image): it runs the chosen cells that are loaded, else the loaded cells
+retrieval ranks best, and asks for the others; after each query the cell of its pose and the
+cells around it (or, without a pose, the cells it wanted), then retrieval's next candidates,
+are loaded ahead.
 """
 from __future__ import annotations
 

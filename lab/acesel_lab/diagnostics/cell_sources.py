@@ -24,12 +24,13 @@ import numpy as np
 import torch
 
 from acesel_ros.cli.common import run_main
-from acesel_ros.cli.evaluate import score as pose_errors
 from acesel_ros.core.atomic import write_text_atomic
 from acesel_ros.core.geometry import pose_error
 from acesel_ros.core.localizer import query_image
 from acesel_ros.core.solver import SolverConfig, solve_pose
 from acesel_ros.data.ace_layout import read_ace_folder
+
+from .site_bench import accuracy, run_site_queries
 
 RIGHT_M, RIGHT_DEG = 0.10, 5.0
 
@@ -61,29 +62,17 @@ def probe(loc, frames, caps: list[int]) -> list[dict]:
     return rows
 
 
-def accuracy(site: Path, frames, images, cell_heads: bool, sequence: bool) -> dict:
+def site_accuracy(site: Path, frames, cell_heads: bool, sequence: bool) -> dict:
+    """The site's accuracy and median query time with its cells' heads on or off (site_bench's
+    queries and scoring: no prior, or each confident pose the next query's prior)."""
     from acesel_ros.site.localizer import SiteLocalizer
 
-    loc = SiteLocalizer(site, device="cpu", max_loaded_cells=64,
-                        cell_heads=cell_heads)
-    rows, ms = [], []
+    loc = SiteLocalizer(site, device="cpu", max_loaded_cells=64, cell_heads=cell_heads)
     try:
-        for f, image in zip(frames, images):
-            t0 = time.perf_counter()
-            r = loc.localize(image, f.K)
-            ms.append(1e3 * (time.perf_counter() - t0))
-            if sequence and r.ok:
-                loc.set_prior(r.pose)
-            rows.append({"name": f.name, "ok": r.ok, "pose": r.pose})
+        rows = run_site_queries(loc, frames, sequence)
     finally:
         loc.close()
-    errs, _ = pose_errors(rows, [f.pose for f in frames])
-    rot, tr = np.array(errs, dtype=float).reshape(-1, 2).T
-    n = max(1, len(rows))
-    return {"cell_heads": cell_heads, "sequence": sequence,
-            "pct_5cm5deg": round(100.0 * float(np.sum((tr < 0.05) & (rot < 5))) / n, 1),
-            "pct_10cm5deg": round(100.0 * float(np.sum((tr < 0.10) & (rot < 5))) / n, 1),
-            "query_ms_median": round(float(np.median(ms)), 1)}
+    return {"cell_heads": cell_heads, "sequence": sequence, **accuracy(rows, frames)}
 
 
 def summary(rows: list[dict], caps: list[int]) -> list[str]:
@@ -129,15 +118,14 @@ def _main(argv) -> int:
         rows = probe(loc, frames, caps)
     finally:
         loc.close()
-    images = [f.load_image() for f in frames]
-    acc = [accuracy(args.site, frames, images, heads, seq)
+    acc = [site_accuracy(args.site, frames, heads, seq)
            for rnd in range(2) for heads in ((False, True) if rnd == 0 else (True, False))
            for seq in (False, True)]
     lines = ["# A site cell's sources", "", f"site {args.site}, queries {args.scene}", "",
              *summary(rows, caps), "", "| cell_heads | walk order | within 5 cm | within 10 cm "
              "| query ms |", "| --- | --- | --- | --- | --- |"]
     lines += [f"| {a['cell_heads']} | {a['sequence']} | {a['pct_5cm5deg']} | {a['pct_10cm5deg']} "
-              f"| {a['query_ms_median']} |" for a in acc]
+              f"| {a['query_ms']} |" for a in acc]
     args.out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out / "cell_sources.json",
                       json.dumps({"rows": rows, "accuracy": acc}) + "\n")

@@ -33,10 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from acesel_ros.cli.common import run_main
-from acesel_ros.cli.evaluate import score as pose_errors
 from acesel_ros.core.atomic import write_text_atomic
 from acesel_ros.core.errors import InputError
 from acesel_ros.data.ace_layout import read_ace_folder
+
+from .site_bench import accuracy
 
 MODES = ("background", "in-query")
 
@@ -74,13 +75,10 @@ def walk(site: Path, frames, mode: str, max_loaded: int, pause_s: float, device:
         c = loc.counters()
     finally:
         loc.close()
-    errs, _ = pose_errors(rows, [f.pose for f in frames])
-    rot, tr = np.array(errs, dtype=float).reshape(-1, 2).T
+    acc = accuracy(rows, frames)
     ms = np.array([r["time_ms"] for r in rows])
-    n = max(1, len(rows))
     return {"mode": mode, "queries": len(rows), "max_loaded": max_loaded,
-            "pct_5cm5deg": round(100.0 * float(np.sum((tr < 0.05) & (rot < 5))) / n, 1),
-            "pct_10cm5deg": round(100.0 * float(np.sum((tr < 0.10) & (rot < 5))) / n, 1),
+            "pct_5cm5deg": acc["pct_5cm5deg"], "pct_10cm5deg": acc["pct_10cm5deg"],
             "p50_ms": round(float(np.percentile(ms, 50)), 1),
             "p95_ms": round(float(np.percentile(ms, 95)), 1),
             "p99_ms": round(float(np.percentile(ms, 99)), 1),
