@@ -18,7 +18,7 @@ def test_the_table_has_a_row_per_set_field_with_its_default_meaning_and_range():
     rows = [r.split(" | ") for r in set_fields_table().splitlines()[2:]]
     assert [r[0].strip("| `") for r in rows] == set_fields()
     by_name = {r[0].strip("| `"): r for r in rows}
-    assert by_name["memory_selection"][3] == "one of random, coverage, frames, distinct |"
+    assert by_name["memory_selection"][3] == "one of random, coverage, frames, distinct, attention, attention_edge |"
     assert len(by_name) == 41 and "heads" not in by_name and "sampling.strategy" not in by_name
     assert by_name["fill_share"][1:] == ["`0.3`", by_name["fill_share"][2], "in (0, 1) |"]
     assert by_name["buffer_size"][1] == "`8000000`" and by_name["aug_scale"][1] == "`[0.667, 1.5]`"

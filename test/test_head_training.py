@@ -302,3 +302,36 @@ def test_a_budgeted_map_ends_within_its_budget_on_a_fake_clock(tmp_path, monkeyp
     iterations = summary["heads"][0]["iterations"]
     assert iterations >= 20 and iterations < trainer.epoch_iterations(summary["buffer"], cfg)
     assert summary["buffer"] < 400_000 and summary["time_s"]["buffer"] >= 6  # one pass at least
+
+
+def test_fill_buffer_records_attention_only_for_a_selection_that_asks():
+    """An attention memory selection makes the fill record each row's attention rank and its
+    attention ∩ edge membership, whatever the sampling; with attention_edge sampling every
+    row is a member, with random sampling only some are."""
+    from acesel_ros.core.attention import SpatialAttention
+    from acesel_ros.core.buffer import fill_buffer
+    from acesel_ros.core.encoder import CHANNELS, FastEncoder
+
+    K = np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    frames = [PreparedFrame(f"f{i}", rng.integers(0, 255, (48, 64), dtype=np.uint8), K, np.eye(4), None)
+              for i in range(5)]
+    enc, att = FastEncoder().eval(), SpatialAttention(CHANNELS).eval()
+    got = {}
+    for strategy, selection in [("random", "random"), ("random", "attention_edge"),
+                                ("attention_edge", "attention")]:
+        cfg = tiny_preset(buffer_size=600, samples_per_image=20, sampling={"strategy": strategy},
+                          memory_selection=selection)
+        got[strategy, selection] = fill_buffer(frames, enc, att, cfg, torch.device("cpu"),
+                                               np.random.default_rng(1), progress=False)
+    plain = got["random", "random"]
+    assert plain.attention is None and plain.informative is None
+    mixed = got["random", "attention_edge"]
+    np.testing.assert_array_equal(mixed.feats.numpy(), plain.feats.numpy())  # the same draw
+    assert 0.0 < float(mixed.informative.float().mean()) < 1.0
+    assert float(mixed.attention.min()) > 0.0 and float(mixed.attention.max()) <= 1.0
+    assert 0.3 < float(mixed.attention.mean()) < 0.7  # uniform cells: about half way
+    paper = got["attention_edge", "attention"]
+    assert bool(paper.informative.all()) and float(paper.attention.mean()) > 0.6
+    sub = paper.subset(torch.arange(len(paper)) < 10)
+    assert len(sub.attention) == 10 == len(sub.informative)

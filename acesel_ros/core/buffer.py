@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import torch
 
-from .config import MappingConfig
+from .config import ATTENTION_SELECTIONS, MappingConfig
 from .encoder import STRIDE, feature_centres, normalise_grey
 from .prepared import PreparedFrame, backproject
 from .sampling import candidate_cells, mixed_sample
@@ -28,12 +28,17 @@ class Buffer:
     frame: torch.Tensor  # N int64 index into the frame list
     gt: torch.Tensor  # N x 3 float32 (zeros where unknown)
     gt_valid: torch.Tensor  # N bool
+    # recorded only for a memory selection that asks for them (core/memory_rows.py):
+    attention: torch.Tensor | None = None  # N float32, the cell's attention rank in its image, 0-1
+    informative: torch.Tensor | None = None  # N bool, the cell is in its image's attention ∩ edge set
 
     def __len__(self) -> int:
         return self.feats.shape[0]
 
     def subset(self, keep: torch.Tensor) -> "Buffer":
-        return Buffer(self.feats[keep], self.pix[keep], self.frame[keep], self.gt[keep], self.gt_valid[keep])
+        pick = lambda t: None if t is None else t[keep]  # noqa: E731
+        return Buffer(self.feats[keep], self.pix[keep], self.frame[keep], self.gt[keep], self.gt_valid[keep],
+                      pick(self.attention), pick(self.informative))
 
 
 def augment(grey: np.ndarray, cfg: MappingConfig, rng: np.random.Generator):
@@ -63,6 +68,7 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
     `stop(features so far)`, asked before each image after the first full pass, says so."""
     from tqdm import tqdm
 
+    record = cfg.memory_selection in ATTENTION_SELECTIONS  # each row's attention rank and set
     per_image = cfg.samples_per_image
     target = cfg.buffer_size
     chunks, have, out_of_time = [], 0, False
@@ -84,7 +90,7 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
             xi = np.minimum(centres[..., 0].astype(int), img.shape[1] - 1)
             valid = inner[yi, xi]
             scores = None
-            if "attention" in cfg.sampling.strategy:
+            if "attention" in cfg.sampling.strategy or record:
                 with torch.no_grad():
                     scores = attention(feats[None])[0][0].float().cpu().numpy()
             mask = candidate_cells(cfg.sampling.strategy, img, scores, hf, wf, cfg.sampling, valid)
@@ -100,12 +106,29 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
             else:
                 gt, gt_valid = np.zeros((len(cells), 3), np.float32), np.zeros(len(cells), bool)
             f = feats[:, torch.from_numpy(cells[:, 0]), torch.from_numpy(cells[:, 1])].T
-            chunks.append((f.half().cpu(), torch.from_numpy(orig.astype(np.float32)),
-                           torch.full((len(cells),), int(fi)), torch.from_numpy(gt),
-                           torch.from_numpy(gt_valid)))
+            chunk = [f.half().cpu(), torch.from_numpy(orig.astype(np.float32)),
+                     torch.full((len(cells),), int(fi)), torch.from_numpy(gt), torch.from_numpy(gt_valid)]
+            if record:
+                rank = attention_rank(scores, valid)
+                inform = mask if cfg.sampling.strategy == "attention_edge" else candidate_cells(
+                    "attention_edge", img, scores, hf, wf, cfg.sampling, valid)
+                chunk += [torch.from_numpy(rank[cells[:, 0], cells[:, 1]]),
+                          torch.from_numpy(inform[cells[:, 0], cells[:, 1]])]
+            chunks.append(chunk)
             have += len(cells)
             bar.update(len(cells))
         if have >= target or out_of_time:
             break
     bar.close()
-    return Buffer(*[torch.cat([c[k] for c in chunks]) for k in range(5)])
+    return Buffer(*[torch.cat([c[k] for c in chunks]) for k in range(len(chunks[0]))])
+
+
+def attention_rank(scores: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Each cell's rank by attention score among its image's valid cells, as a share: 1 for
+    the top cell, 1/n for the lowest of n, 0 for an invalid cell (h x w float32)."""
+    rank = np.zeros(scores.shape, np.float32)
+    idx = np.flatnonzero(valid)
+    if idx.size:
+        order = idx[np.argsort(scores.ravel()[idx], kind="stable")]
+        rank.ravel()[order] = np.arange(1, idx.size + 1, dtype=np.float32) / idx.size
+    return rank

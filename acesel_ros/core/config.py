@@ -31,7 +31,8 @@ from typing import Optional
 from .errors import ConfigError
 
 STRATEGIES = ("random", "attention", "edge", "attention_edge")
-MEMORY_SELECTIONS = ("random", "coverage", "frames", "distinct")  # core/memory_rows.py
+MEMORY_SELECTIONS = ("random", "coverage", "frames", "distinct", "attention", "attention_edge")
+ATTENTION_SELECTIONS = ("attention", "attention_edge")  # the buffer records its rows' attention
 
 
 @dataclass
@@ -148,8 +149,9 @@ class MappingConfig:
     """dimensions of the scene memory's keys"""
     memory_selection: str = "random"
     """which buffer rows the scene memory keeps: random, coverage (spread over the scene's known
-    points), frames (an equal share per mapping frame) or distinct (few near neighbours);
-    core/memory_rows.py"""
+    points), frames (an equal share per mapping frame), distinct (few near neighbours),
+    attention (the highest attention rank in their image) or attention_edge (the paper's
+    attention ∩ edge cells first); core/memory_rows.py"""
     seed: int = 0
     """seed of every random draw of the run"""
     device: str = "auto"

@@ -35,8 +35,7 @@ def scene_memory(buf: Buffer, heads: list[RegressionHead], labels: np.ndarray, f
     `core/pose_depth.py`); else its point triangulated from the
     other memory rows it matches in other mapping frames (`core/triangulation.py`) where that
     holds; else the prediction of the head of its frame's region (`labels`: frame -> head)."""
-    rows = torch.from_numpy(select_rows(cfg.memory_selection, cfg.memory_rows, buf.feats, buf.gt,
-                                        buf.gt_valid, buf.frame, rng))
+    rows = torch.from_numpy(select_rows(cfg.memory_selection, cfg.memory_rows, buf, rng))
     known = buf.gt_valid[rows]
     feats = buf.feats[rows]
     white, keys = memory_keys(feats, cfg.memory_dims, rng)

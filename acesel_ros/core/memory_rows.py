@@ -14,6 +14,12 @@
   their DISTINCT_K nearest neighbours among DISTINCT_REFERENCE other rows (centred features
   on their top 64 principal directions, unit length, inner product) is lowest. Repeated
   texture and plain regions give many near neighbours.
+- `attention`: the rows whose cells rank highest by attention score within their own image
+  (the buffer's `attention`, recorded when this selection is asked), ties in random order.
+- `attention_edge`: rows whose cells are in their image's attention ∩ edge set (the paper's
+  selection, the buffer's `informative`) first, in random order, then the others at random.
+  With the default sampling nearly every buffer row is in that set already; with another
+  sampling it puts the paper's selection into the memory only.
 
 Every selection returns sorted row indices, at most `memory_rows` of them, drawn with `rng` only.
 """
@@ -22,7 +28,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from .buffer import Buffer
 from .config import MEMORY_SELECTIONS, check_choice
+from .errors import ConfigError
 
 COVERAGE_ROWS_PER_VOXEL = 4
 DISTINCT_CANDIDATES = 2
@@ -84,17 +92,28 @@ def distinct_rows(feats: torch.Tensor, n: int, rng: np.random.Generator) -> np.n
     return np.sort(cand[keep])
 
 
-def select_rows(selection: str, n: int, feats: torch.Tensor, gt: torch.Tensor,
-                known: torch.Tensor, frame: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
+def ranked_rows(score: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """The `n` rows of highest `score`, ties in random order."""
+    return np.lexsort((rng.random(len(score)), -score))[:n]
+
+
+def select_rows(selection: str, n: int, buf: Buffer, rng: np.random.Generator) -> np.ndarray:
     """Sorted indices of the rows the memory keeps (at most `n` of the buffer's rows)."""
     check_choice("memory_selection", "selection", selection, MEMORY_SELECTIONS)
-    total = len(feats)
+    total = len(buf)
     n = min(int(n), total)
     if selection == "random":
         return np.sort(rng.choice(total, n, replace=False))
     if selection == "coverage":
-        groups = voxel_groups(gt.numpy(), known.numpy(), frame.numpy(), n)
+        groups = voxel_groups(buf.gt.numpy(), buf.gt_valid.numpy(), buf.frame.numpy(), n)
         return np.sort(round_robin(groups, n, rng))
     if selection == "frames":
-        return np.sort(round_robin(frame.numpy().astype(np.int64), n, rng))
-    return distinct_rows(feats, n, rng)  # "distinct"
+        return np.sort(round_robin(buf.frame.numpy().astype(np.int64), n, rng))
+    if selection == "distinct":
+        return distinct_rows(buf.feats, n, rng)
+    if buf.attention is None or buf.informative is None:
+        raise ConfigError("memory_selection", f"{selection}: the buffer was filled without its "
+                          "rows' attention (fill it with this memory_selection set)")
+    if selection == "attention":
+        return np.sort(ranked_rows(buf.attention.numpy().astype(np.float64), n, rng))
+    return np.sort(ranked_rows(buf.informative.numpy().astype(np.float64), n, rng))

@@ -2,9 +2,10 @@
 memory then built again from the same buffer and heads in each way, each variant scored.
 
     python -m acesel_lab.diagnostics.memory_choice --out runs/memory_choice \
-        --scene room_plain:0 [--folder fox=runs/real/fox] [--no-depth] [--seeds 0,1,2] \
-        [--selections random,coverage,frames,distinct] [--rows 25000,50000,100000,200000] \
-        [--preset budget] [--set FIELD=VALUE ...] [--scenes-dir runs/scenes]
+        --scene room_plain:0 [--folder fox=runs/real/fox] [--scene-folder demo=demo_out/scene] \
+        [--no-depth] [--seeds 0,1,2] [--selections random,coverage,frames,distinct,attention,...] \
+        [--rows 25000,50000,100000,200000] [--preset budget] [--sampling STRATEGY] \
+        [--set FIELD=VALUE ...] [--scenes-dir runs/scenes]
 
 The map trains once with the preset (its wall-clock budget, its own memory as the preset says);
 its heads, buffer and frames are kept, and for every selection at the preset's memory_rows,
@@ -12,7 +13,10 @@ and for `random` at every --rows, a memory is built (core/memory_build.py, the s
 core/memory_rows.py) and written into a copy of the map, which is scored on the test split
 (minutes_curve's `score`: within 5 / 10 cm at 5 deg, or 1 / 2 % of the camera spread on a
 real capture) with its query time, map size and the memory's label counts. Same seed, same
-buffer: the variants differ only in their memory. Each finished scene and seed is kept in
+buffer: the variants differ only in their memory (when an attention selection is asked, the
+buffer records its rows' attention, which draws nothing more at random). `--scene-folder` is
+a generated scene already on disk (metric, as `--scene`), `--folder` a real capture. Each
+finished scene, seed and sampling is kept in
 OUT/runs/*.json and reused when rerun. Writes memory_choice.csv / .md and a PNG of accuracy
 against memory rows into OUT.
 """
@@ -31,7 +35,7 @@ from acesel_ros.cli.common import run_main, settings
 from acesel_ros.core import mapfile
 from acesel_ros.core.atomic import write_text_atomic
 from acesel_ros.core.plots import save_figure
-from acesel_ros.core.config import MEMORY_SELECTIONS
+from acesel_ros.core.config import ATTENTION_SELECTIONS, MEMORY_SELECTIONS, STRATEGIES
 from acesel_ros.core.memory_build import scene_memory
 from acesel_ros.core.trainer import train_map
 from acesel_ros.data.ace_layout import read_ace_folder
@@ -41,7 +45,7 @@ from ..bench.report import csv_text, markdown
 from ..scenes.cache import ensure_scene
 from .minutes_curve import score
 
-COLUMNS = ["scene", "seed", "selection", "rows", "pct_5cm5deg", "pct_10cm5deg", "med_cm",
+COLUMNS = ["scene", "seed", "sampling", "selection", "rows", "pct_5cm5deg", "pct_10cm5deg", "med_cm",
            "med_deg", "query_ms", "map_mb", "build_s", "depth", "triangulated", "head",
            "iterations", "buffer"]
 
@@ -51,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--scene", action="append", default=[], metavar="FAMILY:SEED")
     p.add_argument("--folder", action="append", default=[], metavar="NAME=DIR")
+    p.add_argument("--scene-folder", action="append", default=[], metavar="NAME=DIR")
+    p.add_argument("--sampling", default=None, choices=STRATEGIES,
+                   help="the buffer's sampling strategy (default: the preset's)")
     p.add_argument("--seeds", default="0")
     p.add_argument("--selections", default=",".join(MEMORY_SELECTIONS))
     p.add_argument("--rows", default="25000,50000,100000,200000")
@@ -73,11 +80,14 @@ def variants(cfg, selections: list[str], rows: list[int]) -> list[tuple[str, int
 
 def run_scene(scene: Path, metric: bool, seed: int, args, out: Path) -> list[dict]:
     frames = read_ace_folder(scene, "train")
+    asked = [s for s in args.selections if s in ATTENTION_SELECTIONS]
     cfg = preset(args.preset, **settings(args), seed=seed,
-                 **({"use_depth": False} if args.no_depth else {}))
+                 **({"use_depth": False} if args.no_depth else {}),
+                 **({"sampling": {"strategy": args.sampling}} if args.sampling else {}),
+                 **({"memory_selection": asked[0]} if asked else {}))
     maps = out / "maps"
     maps.mkdir(parents=True, exist_ok=True)
-    base = maps / f"{scene.name}__s{seed}.acesel"
+    base = maps / f"{scene.name}__s{seed}__{cfg.sampling.strategy}.acesel"
     parts = {}
     summary = train_map(frames, base, cfg, progress=True, on_trained=lambda p: parts.update(p=p))
     p = parts["p"]
@@ -95,7 +105,8 @@ def run_scene(scene: Path, metric: bool, seed: int, args, out: Path) -> list[dic
                  "config": vcfg.to_dict()}
         path = maps / f"{scene.name}__s{seed}__{selection}_{n}.acesel"
         mapfile.save_map(path, vt, vmeta)
-        row = {"scene": scene.name, "seed": seed, "selection": selection, "rows": built.memory.rows,
+        row = {"scene": scene.name, "seed": seed, "sampling": cfg.sampling.strategy,
+               "selection": selection, "rows": built.memory.rows,
                "build_s": round(build_s, 1), "map_mb": round(path.stat().st_size / 1e6, 2),
                "depth": built.depth_rows, "triangulated": built.triangulated_rows,
                "head": built.head_rows, "buffer": summary["buffer"],
@@ -149,10 +160,13 @@ def _main(argv) -> int:
                                     fam, int(seed or 0), args.train, args.test, args.height), True))
     for spec in args.folder:
         scenes.append((Path(spec.partition("=")[2]), False))
+    for spec in args.scene_folder:
+        scenes.append((Path(spec.partition("=")[2]), True))
     rows = []
     for scene, metric in scenes:
         for seed in [int(s) for s in args.seeds.split(",") if s]:
-            cache = out / "runs" / f"{scene.name}__s{seed}{'__rgb' if args.no_depth else ''}.json"
+            tag = f"{'__rgb' if args.no_depth else ''}{'__' + args.sampling if args.sampling else ''}"
+            cache = out / "runs" / f"{scene.name}__s{seed}{tag}.json"
             if cache.is_file():
                 rows += json.loads(cache.read_text())
                 print(f"{cache.name}: reused", flush=True)
