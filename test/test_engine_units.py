@@ -212,6 +212,11 @@ def test_presets_and_bad_config():
     assert build_parser().parse_args(["in", "--output", "m"]).preset == "auto"
     assert (resolve_preset("auto"), resolve_preset("cpu"), resolve_preset("cpu_wide")) == ("budget", "cpu", "cpu_wide")
     assert preset("budget").pose_depth.enabled and not preset("cpu_wide").pose_depth.enabled
+    # an override of one field of a nested table keeps the preset's others in that table
+    assert preset("budget", pose_depth={"agree": 8}).pose_depth.enabled
+    edge = preset("budget", sampling={"strategy": "edge"}).sampling
+    assert (edge.strategy, edge.random_share) == ("edge", 0.5)
+    assert preset("budget", sampling={"random_share": 0.0}).sampling.strategy == "attention_edge"
     with pytest.raises(InputError, match="preset"):
         preset("fast")
     with pytest.raises(InputError, match="preset: 'auto' is a name for 'budget'"):

@@ -71,7 +71,8 @@ def test_an_unknown_selection_is_refused_by_name():
         select_rows("best", 10, buf, np.random.default_rng(0))
     with pytest.raises(ConfigError, match="memory_selection.*choose from random, coverage"):
         preset("budget", memory_selection="best")
-    assert preset("budget").memory_selection == "random" == MEMORY_SELECTIONS[0]
+    assert preset("cpu").memory_selection == "random" == MEMORY_SELECTIONS[0]
+    assert preset("budget").memory_selection == "frames"
 
 
 @pytest.mark.parametrize("selection", ATTENTION_SELECTIONS)

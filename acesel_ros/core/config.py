@@ -174,6 +174,9 @@ PRESETS = {
     "budget": {**_CPU, "minutes": 5.5, "fill_share": 0.45, "buffer_size": 2_000_000, "max_iterations": 0,
                "epochs": 50.0, "batch_size": 2048,
                "whiten_dims": 128, "memory_rows": 50_000, "memory_dims": 32,
+               # half of each image's cells by the paper's selection, half at random, and the
+               # memory an equal share per frame (docs/benchmarks.md, "Sampling ablation")
+               "sampling": {"random_share": 0.5}, "memory_selection": "frames",
                "pose_depth": {"enabled": True}},
 }
 
@@ -266,7 +269,11 @@ def preset(name: str, **overrides) -> MappingConfig:
                                     "(resolve_preset), not a table of its own")
     if name not in PRESETS:
         raise ConfigError("preset", f"unknown preset {name!r} (choose from {', '.join(PRESET_NAMES)})")
-    values = {**PRESETS[name], **overrides}
+    base = PRESETS[name]
+    values = {**base, **overrides}
+    for sub in SUBCONFIGS:  # an override of a nested table keeps the preset's other fields in it
+        if isinstance(base.get(sub), dict) and isinstance(overrides.get(sub), dict):
+            values[sub] = {**base[sub], **overrides[sub]}
     cfg = MappingConfig()
     known = {f.name for f in fields(MappingConfig)}
     for key in values:

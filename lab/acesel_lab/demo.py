@@ -3,7 +3,8 @@
 Generates a textured synthetic room (textures held out from encoder pretraining), maps it
 with the product's default preset (`auto`, which is `budget`: a wall-clock budget, here
 DEMO_MINUTES instead of the default's 5.5 so that set-up and demo take about five minutes on
-2 cores) and the paper's attention+edge sampling, localizes its query images with the shipped
+2 cores) and its sampling (half of each image's cells by the paper's attention+edge
+selection, half at random), localizes its query images with the shipped
 encoder, prints the accuracy table and says which plots to look at.
 Nothing is downloaded; no GPU is needed.
 """
@@ -38,6 +39,7 @@ def build_parser():
 
 def _main(argv) -> int:
     from acesel_ros.cli import evaluate, map as map_cli
+    from acesel_ros.core.config import preset, resolve_preset
 
     from .scenes.synthetic import generate_scene
 
@@ -53,7 +55,10 @@ def _main(argv) -> int:
     else:
         print(f"[1/3] reusing the scene in {scene}")
     map_path = out / "scene.acesel"
-    print(f"[2/3] mapping with preset {args.preset}, sampling {args.sampling}, a budget of "
+    share = preset(resolve_preset(args.preset)).sampling.random_share
+    sampling = args.sampling + (f" with {share:.0%} of the cells at random"
+                                if share and args.sampling != "random" else "")
+    print(f"[2/3] mapping with preset {args.preset}, sampling {sampling}, a budget of "
           f"{args.minutes:g} minutes ...")
     rc = map_cli.main([str(scene), "--output", str(map_path), "--preset", args.preset,
                        "--minutes", str(args.minutes), "--sampling", args.sampling,
@@ -67,7 +72,7 @@ def _main(argv) -> int:
           f"  {csv.with_name(csv.stem + '_errors.png')}  each query's error against the bounds\n"
           f"  {csv.with_suffix('.png')}  the trajectory: ground truth against the estimates\n"
           f"  {out / 'plots' / 'sampling_overlay.png'}  the features the map was trained on "
-          f"(sampling {args.sampling})\n"
+          f"(sampling {sampling})\n"
           f"  {out / 'plots' / 'training_curve.png'}  the training curves")
     return rc
 
