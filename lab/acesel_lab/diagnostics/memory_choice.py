@@ -81,10 +81,11 @@ def variants(cfg, selections: list[str], rows: list[int]) -> list[tuple[str, int
 def run_scene(scene: Path, metric: bool, seed: int, args, out: Path) -> list[dict]:
     frames = read_ace_folder(scene, "train")
     asked = [s for s in args.selections if s in ATTENTION_SELECTIONS]
-    cfg = preset(args.preset, **settings(args), seed=seed,
-                 **({"use_depth": False} if args.no_depth else {}),
-                 **({"sampling": {"strategy": args.sampling}} if args.sampling else {}),
-                 **({"memory_selection": asked[0]} if asked else {}))
+    over = {**settings(args), "seed": seed, **({"use_depth": False} if args.no_depth else {}),
+            **({"memory_selection": asked[0]} if asked else {})}
+    if args.sampling:  # beside any --set sampling.FIELD
+        over["sampling"] = {**over.get("sampling", {}), "strategy": args.sampling}
+    cfg = preset(args.preset, **over)
     maps = out / "maps"
     maps.mkdir(parents=True, exist_ok=True)
     base = maps / f"{scene.name}__s{seed}__{cfg.sampling.strategy}.acesel"
