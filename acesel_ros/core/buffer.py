@@ -69,6 +69,7 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
     from tqdm import tqdm
 
     record = cfg.memory_selection in ATTENTION_SELECTIONS  # each row's attention rank and set
+    scored = cfg.needs_attention()
     per_image = cfg.samples_per_image
     target = cfg.buffer_size
     chunks, have, out_of_time = [], 0, False
@@ -90,7 +91,7 @@ def fill_buffer(frames: list[PreparedFrame], encoder, attention, cfg: MappingCon
             xi = np.minimum(centres[..., 0].astype(int), img.shape[1] - 1)
             valid = inner[yi, xi]
             scores = None
-            if "attention" in cfg.sampling.strategy or record:
+            if scored:
                 with torch.no_grad():
                     scores = attention(feats[None])[0][0].float().cpu().numpy()
             mask = candidate_cells(cfg.sampling.strategy, img, scores, hf, wf, cfg.sampling, valid)

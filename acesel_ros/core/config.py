@@ -163,6 +163,11 @@ class MappingConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def needs_attention(self) -> bool:
+        """Whether mapping trains the attention network: its sampling ranks cells by it, or its
+        memory selection asks for the buffer rows' attention."""
+        return "attention" in self.sampling.strategy or self.memory_selection in ATTENTION_SELECTIONS
+
 
 _CPU = dict(image_height=360, buffer_size=400_000, samples_per_image=1024, batch_size=5120,
             epochs=20.0, max_iterations=900, head_width=256, attention_iterations=100)

@@ -22,7 +22,7 @@ import torch
 from .attention import SpatialAttention
 from .buffer import Buffer, encode, fill_buffer
 from .clustering import kmeans
-from .config import ATTENTION_SELECTIONS, MappingConfig
+from .config import MappingConfig
 from .encoder import CHANNELS, feature_centres, load_encoder, resolve_device
 from .errors import InputError
 from .frames import Frame
@@ -333,7 +333,7 @@ def train_map(frames: list[Frame], output, config: MappingConfig, progress: bool
             p.depth = d
     att, att_curve = None, []
     t_att = clock()
-    if "attention" in config.sampling.strategy or config.memory_selection in ATTENTION_SELECTIONS:
+    if config.needs_attention():
         att, att_curve = warmup_attention(prepared, encoder, config, device, rng, progress, recovered is not None)
     t_buf = clock()
     reserve = (SAVE_RESERVE_S + (PLOTS_RESERVE_S if plots_dir is not None else 0.0)

@@ -49,7 +49,7 @@ def cached_buffer(scene: Path, cache: Path, cfg, encoder, device) -> Buffer:
     frames = [prepare(f, cfg.image_height, cfg.use_depth) for f in read_ace_folder(scene, "train")]
     rng = np.random.default_rng(cfg.seed)
     att = None
-    if "attention" in cfg.sampling.strategy:
+    if cfg.needs_attention():
         att, _ = warmup_attention(frames, encoder, cfg, device, rng)
     buf = fill_buffer(frames, encoder, att, cfg, device, rng)
     cache.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,7 @@ real capture) with its query time, map size and the memory's label counts. Same 
 buffer: the variants differ only in their memory (when an attention selection is asked, the
 buffer records its rows' attention, which draws nothing more at random). `--scene-folder` is
 a generated scene already on disk (metric, as `--scene`), `--folder` a real capture. Each
-finished scene, seed and sampling is kept in
+finished scene and seed, with its --no-depth, --sampling and --set, is kept in
 OUT/runs/*.json and reused when rerun. Writes memory_choice.csv / .md and a PNG of accuracy
 against memory rows into OUT.
 """
@@ -166,7 +166,8 @@ def _main(argv) -> int:
     rows = []
     for scene, metric in scenes:
         for seed in [int(s) for s in args.seeds.split(",") if s]:
-            tag = f"{'__rgb' if args.no_depth else ''}{'__' + args.sampling if args.sampling else ''}"
+            tag = "".join(f"__{t}" for t in (["rgb"] if args.no_depth else []) + [args.sampling or ""]
+                          + [s.replace("=", "-") for s in args.set] if t)
             cache = out / "runs" / f"{scene.name}__s{seed}{tag}.json"
             if cache.is_file():
                 rows += json.loads(cache.read_text())
