@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from acesel_lab.diagnostics.ablation_table import load_rows, tables
+from acesel_lab.diagnostics.ablation_table import load_memory_rows, load_rows, tables
 
 
 def _row(strategy, seed, p5, p10, med=2.0):
@@ -28,3 +28,42 @@ def test_rows_are_paired_by_seed_against_the_reference(tmp_path):
            " 10 / 20 / 30 |" in lines
     # seed 2 has no reference map: the pairing takes seeds 0 and 1 only
     assert "| room RGB-only | random | 0,1 | +0.0 (-4 to +4) | +6.0 (+2 to +10) |" in lines
+
+
+def _mc(scene, seed, selection, p5, p10, rows=50_000):
+    return {"scene": scene, "seed": seed, "sampling": "random", "selection": selection,
+            "rows": rows, "pct_5cm5deg": p5, "pct_10cm5deg": p10, "med_cm": 3.0,
+            "iterations": 500, "depth": 1, "triangulated": 2, "head": 3}
+
+
+def test_memory_choice_runs_become_one_configuration_per_buffer_and_selection(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (a / "room__s0__rgb.json").write_text(json.dumps(
+        [_mc("room", 0, "random", 40, 60), _mc("room", 0, "frames", 50, 70),
+         _mc("room", 0, "random", 90, 90, rows=200_000), _mc("room", 0, "distinct", 0, 0)]))
+    (a / "hall__s0__rgb.json").write_text(json.dumps([_mc("hall", 0, "random", 80, 90)]))
+    (b / "room__s0__rgb.json").write_text(json.dumps([_mc("room", 0, "random", 30, 50)]))
+    (b / "room__s1__rgb.json").write_text(json.dumps([_mc("room", 1, "random", 36, 58)]))
+    (b / "hall__s0.json").write_text(json.dumps([_mc("hall", 0, "random", 70, 80)]))
+    rows = load_memory_rows([("A", a), ("B", b)], 50_000, ["random", "frames"])
+    got = sorted((r["curve"], r["input"], r["seed"]) for r in rows)
+    assert got == [("A, frames", "room RGB-only", 0), ("A, random", "hall RGB-only", 0),
+                   ("A, random", "room RGB-only", 0), ("B, random", "hall", 0),
+                   ("B, random", "room RGB-only", 0), ("B, random", "room RGB-only", 1)]
+    lines = tables(rows, "A, random").splitlines()
+    assert "| room RGB-only | B, random | 0,1 | 33.0 (30-36) | 54.0 (50-58) | 3.00 cm | 500 |" \
+           " 1 / 2 / 3 |" in lines
+    assert "| room RGB-only | B, random | 0 | -10.0 (-10 to -10) | -10.0 (-10 to -10) |" in lines
+    # "hall" (depth) for B and "hall RGB-only" for A are two inputs: no input has all three
+    # configurations but room RGB-only, so there is no mean over inputs
+    assert not any("mean over" in line for line in lines)
+    (b / "hall__s0__rgb.json").write_text(json.dumps([_mc("hall", 0, "random", 70, 80)]))
+    (a / "hall__s0__rgb.json").write_text(json.dumps(
+        [_mc("hall", 0, "random", 80, 90), _mc("hall", 0, "frames", 84, 92)]))
+    lines = tables(load_memory_rows([("A", a), ("B", b)], 50_000, ["random", "frames"]),
+                   "A, random").splitlines()
+    # room: seed 0 only (A has no seed 1); hall: seed 0. B: (30 + 70) / 2, (50 + 80) / 2
+    assert "| B, random | 50.0 | 65.0 |" in lines
+    assert "| A, frames | 67.0 | 81.0 |" in lines

@@ -1,15 +1,22 @@
-"""The sampling ablation's table, paired by seed, from minutes_curve's finished runs.
+"""The sampling ablation's table, paired by seed, from minutes_curve's or memory_choice's
+finished runs.
 
     python -m acesel_lab.diagnostics.ablation_table --runs runs/ablation/rgb/runs [--runs ...] \
         --out runs/ablation/report [--reference attention_edge]
+    python -m acesel_lab.diagnostics.ablation_table --memory-runs former=runs/mc/former/runs \
+        --memory-runs default=runs/mc/new/runs ... --out runs/mc/report --reference "default, frames"
 
-Reads every OUT/runs/*.json that minutes_curve wrote for methods named after their strategy
-(`--method STRATEGY=budget,sampling=STRATEGY,seed=N`). Per input and strategy: the seeds done,
+`--runs`: every OUT/runs/*.json that minutes_curve wrote for methods named after their strategy
+(`--method STRATEGY=budget,sampling=STRATEGY,seed=N`). `--memory-runs LABEL=DIR`: memory_choice's
+OUT/runs/*.json, one configuration per buffer (LABEL, one memory_choice run with its --sampling
+or --set) and memory selection ("LABEL, SELECTION"), at the map's own memory size (`--rows`).
+Per input and configuration: the seeds done,
 the mean and the range (lowest-highest) of the share within 5 cm / 5 deg and 10 cm / 5 deg (real
 captures: 1 % / 2 % of the camera spread), the median of the per-map medians, the mean head
 iterations and the mean memory label counts (depth / triangulated / head); then each strategy
 against the reference, paired by seed (only seeds both have): the mean difference and its
-range. Writes ablation.md and ablation.png (within 10 cm per strategy, a point per seed).
+range; then each configuration's mean over the inputs that every configuration has. Writes
+ablation.md and ablation.png (within 10 cm per configuration, a point per seed).
 """
 from __future__ import annotations
 
@@ -47,9 +54,33 @@ def load_rows(folders: list[Path]) -> list[dict]:
     return rows
 
 
+def load_memory_rows(specs: list[tuple[str, Path]], rows_at: int,
+                     selections: list[str] | None = None) -> list[dict]:
+    """memory_choice's cached scores as ablation rows: `curve` "LABEL, SELECTION" per buffer
+    LABEL, only the memories of `rows_at` rows (and of `selections`, when given) (a file's name says RGB-only: `__rgb`; rows
+    written before memory_choice recorded `metric` are of generated, metric scenes)."""
+    rows = []
+    for label, folder in specs:
+        for path in sorted(folder.glob("*.json")):
+            for r in json.loads(path.read_text()):
+                if r["rows"] != rows_at or (selections and r["selection"] not in selections):
+                    continue
+                rgb = "__rgb" in path.name
+                rows.append({**r, "curve": f"{label}, {r['selection']}", "metric": r.get("metric", True),
+                             "rgb_only": rgb, "input": r["scene"] + (" RGB-only" if rgb else ""),
+                             "memory_labels": {k: r[k] for k in ("depth", "triangulated", "head")}})
+    return rows
+
+
 def _span(values) -> str:
     v = np.asarray(values, float)
     return f"{v.mean():.1f} ({v.min():.0f}-{v.max():.0f})"
+
+
+def curves_of(rows: list[dict]) -> list[str]:
+    """The configurations in order: the strategies first, then as they come."""
+    seen = list(dict.fromkeys(r["curve"] for r in rows))
+    return [c for c in STRATEGIES if c in seen] + [c for c in seen if c not in STRATEGIES]
 
 
 def tables(rows: list[dict], reference: str) -> str:
@@ -57,11 +88,12 @@ def tables(rows: list[dict], reference: str) -> str:
     for r in rows:
         by[(r["input"], r["curve"])][r["seed"]] = r
     inputs = list(dict.fromkeys(r["input"] for r in rows))
+    curves = curves_of(rows)
     head = ["input", "sampling", "seeds", "within 5 cm (1 %)", "within 10 cm (2 %)", "median",
             "iterations", "memory labels depth / tri / head"]
     body, paired = [], []
     for inp in inputs:
-        for st in STRATEGIES:
+        for st in curves:
             runs = by.get((inp, st))
             if not runs:
                 continue
@@ -87,6 +119,14 @@ def tables(rows: list[dict], reference: str) -> str:
     if paired:
         out += "\n\n" + markdown(["input", f"sampling against {reference}", "seeds",
                                   "within 5 cm, points", "within 10 cm, points"], paired)
+    seeds = {i: set.intersection(*(set(by.get((i, c), {})) for c in curves)) for i in inputs}
+    common = [i for i in inputs if seeds[i]]
+    if len(common) > 1:  # each input's seeds that every configuration has, then over the inputs
+        def mean(c, key):
+            return np.mean([np.mean([by[(i, c)][s][key] for s in seeds[i]]) for i in common])
+        body = [[c, f"{mean(c, 'pct_5cm5deg'):.1f}", f"{mean(c, 'pct_10cm5deg'):.1f}"] for c in curves]
+        out += "\n\n" + markdown([f"sampling, mean over {len(common)} inputs", "within 5 cm (1 %)",
+                                   "within 10 cm (2 %)"], body)
     return out + "\n"
 
 
@@ -97,15 +137,16 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     inputs = list(dict.fromkeys(r["input"] for r in rows))
+    curves = curves_of(rows)
     fig, axes = plt.subplots(1, len(inputs), figsize=(3.6 * len(inputs), 3.2), squeeze=False)
     for ax, inp in zip(axes[0], inputs):
-        for i, st in enumerate(STRATEGIES):
+        for i, st in enumerate(curves):
             ys = [r["pct_10cm5deg"] for r in rows if r["input"] == inp and r["curve"] == st]
             ax.plot([i] * len(ys), ys, "o", alpha=0.7)
             if ys:
                 ax.plot([i - 0.2, i + 0.2], [np.mean(ys)] * 2, "k-")
-        ax.set_xticks(range(len(STRATEGIES)), [s.replace("_", "\n") for s in STRATEGIES],
-                      fontsize=7)
+        ax.set_xticks(range(len(curves)), [s.replace("_", "\n").replace(", ", "\n") for s in curves],
+                      fontsize=6)
         ax.set_title(f"{inp}: within 10 cm (2 %)", fontsize=8)
         ax.set_ylabel("% of queries")
     fig.tight_layout()
@@ -115,16 +156,31 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def _main(argv) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs", action="append", required=True, type=Path,
+    p.add_argument("--runs", action="append", default=[], type=Path,
                    help="a minutes_curve OUT/runs folder")
+    p.add_argument("--memory-runs", action="append", default=[], metavar="LABEL=DIR",
+                   help="a memory_choice OUT/runs folder, its buffer named LABEL")
+    p.add_argument("--rows", type=int, default=50_000,
+                   help="with --memory-runs: the memory size compared (the default's)")
+    p.add_argument("--selections", default="",
+                   help="with --memory-runs: a comma list of memory selections (default: all)")
     p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--reference", default="attention_edge", choices=STRATEGIES)
+    p.add_argument("--reference", default="attention_edge",
+                   help="a strategy, or with --memory-runs \"LABEL, SELECTION\"")
     args = p.parse_args(argv)
-    rows = load_rows(args.runs)
+    specs = []
+    for spec in args.memory_runs:
+        label, eq, folder = spec.partition("=")
+        if not eq or not label:
+            p.error(f"--memory-runs {spec}: expected LABEL=DIR")
+        specs.append((label, Path(folder)))
+    rows = load_rows(args.runs) + load_memory_rows(specs, args.rows,
+                                                     [x for x in args.selections.split(",") if x])
     if not rows:
-        print("no finished runs named after a strategy under " +
-              ", ".join(map(str, args.runs)))
+        print("no finished runs under " + ", ".join(map(str, args.runs + [f for _, f in specs])))
         return 1
+    if args.reference not in {r["curve"] for r in rows}:
+        p.error(f"--reference {args.reference}: no such configuration among the runs")
     text = tables(rows, args.reference)
     args.out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out / "ablation.md", text)
