@@ -316,6 +316,7 @@ def test_fill_buffer_records_attention_only_for_a_selection_that_asks():
     rng = np.random.default_rng(0)
     frames = [PreparedFrame(f"f{i}", rng.integers(0, 255, (48, 64), dtype=np.uint8), K, np.eye(4), None)
               for i in range(5)]
+    torch.manual_seed(0)  # the untrained networks' weights: the ranks below depend on them
     enc, att = FastEncoder().eval(), SpatialAttention(CHANNELS).eval()
     got = {}
     for strategy, selection in [("random", "random"), ("random", "attention_edge"),
@@ -332,6 +333,9 @@ def test_fill_buffer_records_attention_only_for_a_selection_that_asks():
     assert float(mixed.attention.min()) > 0.0 and float(mixed.attention.max()) <= 1.0
     assert 0.3 < float(mixed.attention.mean()) < 0.7  # uniform cells: about half way
     paper = got["attention_edge", "attention"]
-    assert bool(paper.informative.all()) and float(paper.attention.mean()) > 0.6
+    # the attention ∩ edge cells rank above the image's cells drawn uniformly (the widened
+    # blocks of 48 cells let some lower-ranked cells in: 0.56-0.62 over six weight seeds)
+    assert bool(paper.informative.all())
+    assert float(paper.attention.mean()) > float(mixed.attention.mean()) + 0.03
     sub = paper.subset(torch.arange(len(paper)) < 10)
     assert len(sub.attention) == 10 == len(sub.informative)
