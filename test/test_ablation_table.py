@@ -67,3 +67,13 @@ def test_memory_choice_runs_become_one_configuration_per_buffer_and_selection(tm
     # room: seed 0 only (A has no seed 1); hall: seed 0. B: (30 + 70) / 2, (50 + 80) / 2
     assert "| B, random | 50.0 | 65.0 |" in lines
     assert "| A, frames | 67.0 | 81.0 |" in lines
+
+
+def test_a_recorded_rgb_only_outranks_the_file_name(tmp_path):
+    (tmp_path / "yard__s0.json").write_text(json.dumps([{**_mc("yard", 0, "random", 1, 2),
+                                                         "rgb_only": True, "metric": False}]))
+    (tmp_path / "hall__s0__rgb.json").write_text(json.dumps([{**_mc("hall", 0, "random", 1, 2),
+                                                             "rgb_only": False}]))
+    rows = load_memory_rows([("A", tmp_path)], 50_000)
+    assert sorted((r["input"], r["rgb_only"], r["metric"]) for r in rows) == [
+        ("hall", False, True), ("yard RGB-only", True, False)]

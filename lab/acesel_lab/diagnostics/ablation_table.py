@@ -57,15 +57,16 @@ def load_rows(folders: list[Path]) -> list[dict]:
 def load_memory_rows(specs: list[tuple[str, Path]], rows_at: int,
                      selections: list[str] | None = None) -> list[dict]:
     """memory_choice's cached scores as ablation rows: `curve` "LABEL, SELECTION" per buffer
-    LABEL, only the memories of `rows_at` rows (and of `selections`, when given) (a file's name says RGB-only: `__rgb`; rows
-    written before memory_choice recorded `metric` are of generated, metric scenes)."""
+    LABEL, only the memories of `rows_at` rows (and of `selections`, when given). Rows written
+    before memory_choice recorded `metric` and `rgb_only` are of generated, metric scenes, and
+    RGB-only where their file's name says `__rgb`."""
     rows = []
     for label, folder in specs:
         for path in sorted(folder.glob("*.json")):
             for r in json.loads(path.read_text()):
                 if r["rows"] != rows_at or (selections and r["selection"] not in selections):
                     continue
-                rgb = "__rgb" in path.name
+                rgb = r.get("rgb_only", "__rgb" in path.name)
                 rows.append({**r, "curve": f"{label}, {r['selection']}", "metric": r.get("metric", True),
                              "rgb_only": rgb, "input": r["scene"] + (" RGB-only" if rgb else ""),
                              "memory_labels": {k: r[k] for k in ("depth", "triangulated", "head")}})

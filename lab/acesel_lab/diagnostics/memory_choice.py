@@ -106,7 +106,8 @@ def run_scene(scene: Path, metric: bool, seed: int, args, out: Path) -> list[dic
                  "config": vcfg.to_dict()}
         path = maps / f"{scene.name}__s{seed}__{selection}_{n}.acesel"
         mapfile.save_map(path, vt, vmeta)
-        row = {"scene": scene.name, "seed": seed, "metric": metric, "sampling": cfg.sampling.strategy,
+        row = {"scene": scene.name, "seed": seed, "metric": metric, "rgb_only": bool(args.no_depth),
+               "sampling": cfg.sampling.strategy,
                "selection": selection, "rows": built.memory.rows,
                "build_s": round(build_s, 1), "map_mb": round(path.stat().st_size / 1e6, 2),
                "depth": built.depth_rows, "triangulated": built.triangulated_rows,
