@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from acesel_lab.diagnostics.ablation_table import load_memory_rows, load_rows, tables
+from acesel_lab.diagnostics.ablation_table import load_memory_rows, load_rows, pool_folds, tables
 
 
 def _row(strategy, seed, p5, p10, med=2.0):
@@ -77,3 +77,22 @@ def test_a_recorded_rgb_only_outranks_the_file_name(tmp_path):
     rows = load_memory_rows([("A", tmp_path)], 50_000)
     assert sorted((r["input"], r["rgb_only"], r["metric"]) for r in rows) == [
         ("hall", False, True), ("yard RGB-only", True, False)]
+
+
+def test_a_captures_folds_pool_into_one_input_weighted_by_queries(tmp_path):
+    def fold(k, seed, p10, frames=4):
+        return {**_mc(f"fern_every3_at{k}", seed, "random", p10 / 2, p10), "frames_test": frames,
+                "metric": False, "rgb_only": True, "med_pct_spread": float(k)}
+    (tmp_path / "f0.json").write_text(json.dumps([fold(0, 0, 50), fold(0, 1, 100)]))
+    (tmp_path / "f1.json").write_text(json.dumps([fold(1, 0, 25), fold(1, 1, 0)]))
+    (tmp_path / "f2.json").write_text(json.dumps([fold(2, 0, 100, frames=8)]))  # seed 1 lacks it
+    (tmp_path / "fox.json").write_text(json.dumps([{**_mc("fox", 0, "random", 10, 20),
+                                                    "rgb_only": True, "metric": False}]))
+    rows = pool_folds(load_memory_rows([("A", tmp_path)], 50_000))
+    got = {(r["input"], r["seed"]): r for r in rows}
+    assert sorted(got) == [("fern, 3 folds RGB-only", 0), ("fox RGB-only", 0)]
+    fern = got[("fern, 3 folds RGB-only", 0)]
+    # (4 * 50 + 4 * 25 + 8 * 100) / 16 queries, not the folds' plain mean of 58.3
+    assert fern["pct_10cm5deg"] == 68.75 and fern["pct_5cm5deg"] == 34.375
+    assert fern["frames_test"] == 16 and fern["med_pct_spread"] == 1.0
+    assert got[("fox RGB-only", 0)]["pct_10cm5deg"] == 20

@@ -15,7 +15,8 @@ the mean and the range (lowest-highest) of the share within 5 cm / 5 deg and 10 
 captures: 1 % / 2 % of the camera spread), the median of the per-map medians, the mean head
 iterations and the mean memory label counts (depth / triangulated / head); then each strategy
 against the reference, paired by seed (only seeds both have): the mean difference and its
-range; then each configuration's mean over the inputs that every configuration has. Writes
+range; then each configuration's mean over the inputs that every configuration has. A real
+capture's folds (`NAME_everyN_atK`) count as one input, their queries pooled. Writes
 ablation.md and ablation.png (within 10 cm per configuration, a point per seed).
 """
 from __future__ import annotations
@@ -71,6 +72,42 @@ def load_memory_rows(specs: list[tuple[str, Path]], rows_at: int,
                              "rgb_only": rgb, "input": r["scene"] + (" RGB-only" if rgb else ""),
                              "memory_labels": {k: r[k] for k in ("depth", "triangulated", "head")}})
     return rows
+
+
+FOLD = re.compile(r"^(?P<capture>.+)_every(?P<every>\d+)_at(?P<offset>\d+)$")
+
+
+def pool_folds(rows: list[dict]) -> list[dict]:
+    """A real capture's cross-validation folds (scenes `NAME_everyN_atK`, as
+    acesel_lab.scenes.real names them) as one input per configuration and seed, "NAME, N
+    folds": the shares weighted by each fold's queries, the median of the folds' medians, the
+    mean iterations and memory labels. A configuration and seed missing one of the N folds is
+    left out, and said so on stderr. Other rows pass unchanged."""
+    groups, out = defaultdict(list), []
+    for r in rows:
+        m = FOLD.match(r["scene"])
+        if m:
+            groups[(m["capture"], int(m["every"]), r["curve"], r["seed"], r["rgb_only"])].append(r)
+        else:
+            out.append(r)
+    for (capture, every, curve, seed, rgb), rs in groups.items():
+        if sorted(FOLD.match(r["scene"])["offset"] for r in rs) != [str(k) for k in range(every)]:
+            print(f"{capture}, {curve}, seed {seed}: {len(rs)} of {every} folds, left out",
+                  file=sys.stderr)
+            continue
+        w = np.array([r.get("frames_test", 1) for r in rs], float)
+        pooled = {k: float(np.dot(w, [r[k] for r in rs]) / w.sum())
+                  for k in ("pct_5cm5deg", "pct_10cm5deg")}
+        pooled.update({k: float(np.median([r[k] for r in rs])) for k in ("med_cm", "med_pct_spread")
+                       if all(k in r for r in rs)})
+        labels = [r.get("memory_labels") or {} for r in rs]
+        scene = f"{capture}, {every} folds"
+        out.append({**rs[0], **pooled, "scene": scene, "frames_test": int(w.sum()),
+                    "input": scene + (" RGB-only" if rgb else ""),
+                    "iterations": float(np.mean([r["iterations"] for r in rs])),
+                    "memory_labels": {k: float(np.mean([lb.get(k, 0) for lb in labels]))
+                                      for k in ("depth", "triangulated", "head")}})
+    return out
 
 
 def _span(values) -> str:
@@ -175,8 +212,8 @@ def _main(argv) -> int:
         if not eq or not label:
             p.error(f"--memory-runs {spec}: expected LABEL=DIR")
         specs.append((label, Path(folder)))
-    rows = load_rows(args.runs) + load_memory_rows(specs, args.rows,
-                                                     [x for x in args.selections.split(",") if x])
+    rows = pool_folds(load_rows(args.runs) + load_memory_rows(
+        specs, args.rows, [x for x in args.selections.split(",") if x]))
     if not rows:
         print("no finished runs under " + ", ".join(map(str, args.runs + [f for _, f in specs])))
         return 1
