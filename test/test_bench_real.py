@@ -65,3 +65,12 @@ def test_bench_maps_and_scores_a_real_capture(tmp_path):
     assert 0.0 <= float(rows[0]["pct_1spread_1deg"]) <= 100.0
     md = (out / "bench.md").read_text()
     assert "median trans (% spread)" in md and "| fern |" in md
+
+
+def test_a_folds_scene_name_says_its_fold():
+    from pathlib import Path
+
+    from acesel_lab.scenes.real import Fold, fold_of, real_scene_dir
+    assert fold_of(real_scene_dir(Path("runs"), "fern", 3).name) == Fold("fern", 5, 3)
+    assert fold_of(real_scene_dir(Path("runs"), "fern").name) is None
+    assert fold_of("room_plain_s0_80x50_h480") is None

@@ -36,6 +36,13 @@ from acesel_ros.core.config import STRATEGIES
 from acesel_ros.core.plots import save_figure
 
 from ..bench.report import markdown
+from ..scenes.real import fold_of
+
+LABELS = ("depth", "triangulated", "head")  # a memory's rows by where their coordinates came from
+
+
+def _input_name(scene: str, rgb_only: bool) -> str:
+    return scene + (" RGB-only" if rgb_only else "")
 
 
 def seed_of(row: dict) -> int:
@@ -50,7 +57,7 @@ def load_rows(folders: list[Path]) -> list[dict]:
             row = json.loads(path.read_text())
             if row.get("curve") in STRATEGIES:
                 row["seed"] = seed_of(row)
-                row["input"] = row["scene"] + (" RGB-only" if row.get("rgb_only") else "")
+                row["input"] = _input_name(row["scene"], row.get("rgb_only"))
                 rows.append(row)
     return rows
 
@@ -69,12 +76,9 @@ def load_memory_rows(specs: list[tuple[str, Path]], rows_at: int,
                     continue
                 rgb = r.get("rgb_only", "__rgb" in path.name)
                 rows.append({**r, "curve": f"{label}, {r['selection']}", "metric": r.get("metric", True),
-                             "rgb_only": rgb, "input": r["scene"] + (" RGB-only" if rgb else ""),
-                             "memory_labels": {k: r[k] for k in ("depth", "triangulated", "head")}})
+                             "rgb_only": rgb, "input": _input_name(r["scene"], rgb),
+                             "memory_labels": {k: r[k] for k in LABELS}})
     return rows
-
-
-FOLD = re.compile(r"^(?P<capture>.+)_every(?P<every>\d+)_at(?P<offset>\d+)$")
 
 
 def pool_folds(rows: list[dict]) -> list[dict]:
@@ -83,18 +87,20 @@ def pool_folds(rows: list[dict]) -> list[dict]:
     folds": the shares weighted by each fold's queries, the median of the folds' medians, the
     mean iterations and memory labels. A configuration and seed missing one of the N folds is
     left out, and said so on stderr. Other rows pass unchanged."""
-    groups, out = defaultdict(list), []
+    groups, out = defaultdict(dict), []
     for r in rows:
-        m = FOLD.match(r["scene"])
-        if m:
-            groups[(m["capture"], int(m["every"]), r["curve"], r["seed"], r["rgb_only"])].append(r)
+        fold = fold_of(r["scene"])
+        if fold:
+            key = (fold.capture, fold.every, r["curve"], r["seed"], r["rgb_only"])
+            groups[key][fold.offset] = r
         else:
             out.append(r)
-    for (capture, every, curve, seed, rgb), rs in groups.items():
-        if sorted(FOLD.match(r["scene"])["offset"] for r in rs) != [str(k) for k in range(every)]:
-            print(f"{capture}, {curve}, seed {seed}: {len(rs)} of {every} folds, left out",
+    for (capture, every, curve, seed, rgb), by_offset in groups.items():
+        if sorted(by_offset) != list(range(every)):
+            print(f"{capture}, {curve}, seed {seed}: {len(by_offset)} of {every} folds, left out",
                   file=sys.stderr)
             continue
+        rs = list(by_offset.values())
         w = np.array([r.get("frames_test", 1) for r in rs], float)
         pooled = {k: float(np.dot(w, [r[k] for r in rs]) / w.sum())
                   for k in ("pct_5cm5deg", "pct_10cm5deg")}
@@ -103,10 +109,10 @@ def pool_folds(rows: list[dict]) -> list[dict]:
         labels = [r.get("memory_labels") or {} for r in rs]
         scene = f"{capture}, {every} folds"
         out.append({**rs[0], **pooled, "scene": scene, "frames_test": int(w.sum()),
-                    "input": scene + (" RGB-only" if rgb else ""),
+                    "input": _input_name(scene, rgb),
                     "iterations": float(np.mean([r["iterations"] for r in rs])),
                     "memory_labels": {k: float(np.mean([lb.get(k, 0) for lb in labels]))
-                                      for k in ("depth", "triangulated", "head")}})
+                                      for k in LABELS}})
     return out
 
 
@@ -138,7 +144,7 @@ def tables(rows: list[dict], reference: str) -> str:
             rs = [runs[s] for s in sorted(runs)]
             labels = [r.get("memory_labels") or {} for r in rs]
             mem = " / ".join(f"{np.mean([lb.get(k, 0) for lb in labels]):.0f}"
-                             for k in ("depth", "triangulated", "head"))
+                             for k in LABELS)
             med = np.median([r["med_cm"] if r["metric"] else r["med_pct_spread"] for r in rs])
             body.append([inp, st, ",".join(str(s) for s in sorted(runs)),
                          _span([r["pct_5cm5deg"] for r in rs]),

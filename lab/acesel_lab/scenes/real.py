@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +59,23 @@ def missing_reason(name: str, root: Path) -> str | None:
     if not folder.is_dir():
         return f"{name}: skipped, {folder} not found (real captures: --real-root or ${ROOT_ENV})"
     return None
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One cross-validation fold's scene: the capture, every Nth frame held out, from `offset`."""
+    capture: str
+    every: int
+    offset: int
+
+
+_FOLD = re.compile(r"^(?P<capture>.+)_every(?P<every>\d+)_at(?P<offset>\d+)$")
+
+
+def fold_of(scene_name: str) -> Fold | None:
+    """The fold a scene folder's name says (as real_scene_dir names it), None for any other."""
+    m = _FOLD.match(scene_name)
+    return Fold(m["capture"], int(m["every"]), int(m["offset"])) if m else None
 
 
 def real_scene_dir(out_root: Path, name: str, offset: int | None = None) -> Path:
